@@ -1,0 +1,52 @@
+"""Exceptions of cabs-rig, one base and a few categories, each with its exit code.
+
+The command line maps an exception to its exit code (see README, "Exit codes") and prints
+``error: <message>`` in one line; a traceback is shown only with ``--debug``.
+"""
+
+from __future__ import annotations
+
+
+class RigError(Exception):
+    """Base of every error cabs-rig raises on purpose."""
+
+    exit_code: int = 9
+
+
+class UsageError(RigError, ValueError):
+    """Bad command line, config or input file (exit code 2)."""
+
+    exit_code = 2
+
+
+class ConfigError(UsageError):
+    """A config file or ``--set`` value that is unknown, mistyped, missing or impossible.
+
+    ``key`` is the dotted config key, ``source`` the file or ``--set`` it came from.
+    """
+
+    def __init__(self, message: str, *, key: str | None = None, source: str | None = None) -> None:
+        self.key = key
+        self.source = source
+        where = []
+        if key:
+            where.append(f"key '{key}'")
+        if source:
+            where.append(f"in {source}")
+        super().__init__(f"{message} ({', '.join(where)})" if where else message)
+
+
+class BusOpenError(UsageError):
+    """A CAN interface that cannot be opened (exit code 2)."""
+
+
+class CheckFailed(RigError):
+    """A check the user asked for did not pass, such as a replay divergence (exit code 1)."""
+
+    exit_code = 1
+
+
+class InternalError(RigError):
+    """A bug: something that should not happen (exit code 9)."""
+
+    exit_code = 9
