@@ -1,0 +1,101 @@
+# cabs-rig config: the C-ABS of Yang, Yang & Liu, J. Mech. Des. 137 (2015) 065002.
+# Units are in the key names; SI inside the model, engineering units (km/h, bar, C) at the edges.
+# Every number says where it comes from: "paper Table 1" (its appendix), a reference, or
+# "assumption:" with why. docs/calibration in README.md says which paper finding pins which
+# CBD number.
+
+system: cabs                      # cabs | original | eabs (the brake hardware fitted)
+
+vehicle:
+  mass_kg: 113                    # paper Table 1 (2), vehicle weight (Kymco Racing 125)
+  rider_mass_kg: 70               # paper Table 1 (2), driver weight
+  gravity_m_s2: 9.81              # standard gravity
+  braked_wheel_load_share: 0.5    # assumption: the paper does not give the normal load on the braked wheel; half the weight (898 N) puts the paper's wet lock threshold between P1 = 3.2 and 3.5 (reading notes), as its sec. 3.4.1 reports
+
+flywheel:
+  radius_m: 0.25                  # paper Table 1 (3)
+  inertia_kg_m2: 11.4375          # paper Table 1 (3); = (113 + 70) * 0.25^2, eq. 16
+
+wheel:
+  radius_m: 0.2435                # paper Table 1 (2)
+  inertia_kg_m2: 0.112            # paper Table 1 (2)
+  rolling_resistance: 0.013       # paper Table 1 (3), f_r; d = f_r * R_w (eq. 13)
+
+tyre:
+  relaxation_length_m: 0.0        # 0 = quasi-static slip as in the paper; assumption when set: about 0.15 m for a 120/70-12 scooter tyre (Pacejka, Tire and Vehicle Dynamics, sec. 7.2: of the order of the contact-patch length to half the radius)
+  slip_min_speed_m_s: 0.1         # assumption: the skid ratio's denominator is floored here so eq. 17 stays finite at standstill; below 0.36 km/h, far under the 5 km/h where results are read
+
+road:
+  surface: wet                    # dry | wet: paper sec. 2.5 presets (below); custom values override
+  peak_slip: null                 # null = from the surface preset; a number makes the road "custom"
+  peak_mu: null
+  locked_mu: null
+  profile: []                     # changes after the start, e.g. [{t_s: 1.0, surface: dry}] or [{t_s: 1.0, peak_mu: 0.3, locked_mu: 0.25}]
+
+road_presets:                     # Kiencke-Daiss (s_p, mu_p, mu_1), paper sec. 2.5 citing its ref. [20]
+  dry: {peak_slip: 0.2, peak_mu: 0.85, locked_mu: 0.75}
+  wet: {peak_slip: 0.2, peak_mu: 0.6, locked_mu: 0.5}
+
+brakes:
+  lever_ratio: 3.125              # paper Table 1 (2), L_r
+  pad_mu: 0.31                    # paper Table 1 (3), mu_d, braking pad (its ref. [23])
+  p1_ratio: 3.2                   # paper Table 1 (1), effective design P1
+  p2_ratio: 8.0                   # paper Table 1 (1), effective design P2
+  rd1_m: 0.0871                   # paper Table 1 (1), R_d
+  rd2_m: 0.0871                   # paper Table 1 (1), R_d
+  original_ratio: 8.0             # paper Table 1 (2), fluid pressure ratio of the original brake
+  master_bore_m: 0.0127           # assumption: 1/2 in master cylinder, common on 125 cc scooter front brakes (11-14 mm); gives 113 bar at 460 N
+  tau1_s: 0.03                    # assumption: first-order hydraulic lag of caliper 1 (hose and caliper compliance; motorcycle brakes build pressure in tens of ms)
+  tau2_s: 0.03                    # assumption: as tau1_s, brake 2 sits on the same wheel with a hose of similar length
+
+cbd:
+  gear_ratio: 3.8                 # paper Table 1 (1), K
+  mass_kg: 1.36                   # paper Table 1 (3), CBD weight: shoes 3 x 0.12, hub and bearing 0.30, springs and pins 0.05, housing with disk 0.65 (assumption for the split)
+  n_shoes: 3                      # paper sec. 2.2, three centrifugal brake shoes
+  shoe_mass_kg: 0.12              # assumption: sintered-lined steel shoe, 3 x 0.12 kg of the 1.36 kg CBD
+  r_cm_m: 0.042                   # assumption: shoe mass-centre radius inside a 55 mm drum
+  r2_m: 0.031                     # assumption, calibrated: arm of the centrifugal force about the pivot; sets the CBD's torque per (rad/s)^2, pinned by the dry finding (C-ABS torque under the locked original's) and by K = 4.0 staying under 30 % skid
+  drum_radius_m: 0.055            # assumption: 110 mm housing bore, the size of a 125 cc scooter clutch bell
+  pivot_radius_m: 0.042           # assumption: shoe pivot pin at 42 mm from the axis
+  theta1_deg: 15                  # assumption: lining starts 15 deg from the pivot line
+  theta2_deg: 105                 # assumption: lining ends at 105 deg (theta_a = 90 deg, eq. 3); three 90 deg linings fit in 360 deg with room for pivots
+  lining_width_m: 0.018           # assumption: 18 mm lining width
+  trailing_shoes: true            # assumption: trailing shoes (friction moment opposes application: no self-locking, torque linear in mu)
+  spring_rate_n_m: 6000           # assumption: a clutch-shoe tension spring
+  spring_preload_m: 0.0180        # assumption, calibrated: prestretch dS0; sets the release speed (eq. 8), pinned by the K study (skid under 30 % at K = 4.0, at or above at 4.5)
+  spring_stretch_engaged_m: 0.0039 # assumption: extra stretch dS with the shoe at the drum (shoe-drum clearance at the spring arm)
+  rs1_m: 0.028                    # assumption: arm of the first spring end about the pivot
+  rs2_m: 0.022                    # assumption: arm of the second spring end about the pivot
+  bushing_friction_n: 53          # assumption, calibrated: rubber-bushing friction F_rbr; sets the engage/release hysteresis (eq. 7-8), pinned so the shoes engage at spin-up for K >= 3.5 (the K study's torque grows with K from 3.5)
+  r3_m: 0.006                     # assumption: bushing friction radius (pivot pin with rubber sleeve)
+  rotor_inertia_kg_m2: 8.0e-4     # assumption: hub + shoes (3 x 0.12 kg at 42 mm plus hub 0.30 kg at 20 mm gyration); reaches the wheel as K^2 I
+  mu_static: 0.41                 # paper Table 1 (3), shoe static friction (its ref. [23])
+  mu_floor: 0.0                   # assumption: eq. 12 goes negative above 450 C; friction is floored at 0 there (full fade)
+  specific_heat_j_kg_c: 502       # paper Table 1 (3), c_p (its ref. [24])
+  surface_area_m2: 0.0363         # paper Table 1 (3), A_s
+  convection_w_m2_c: 200          # paper Table 1 (3), h (its ref. [24])
+  ambient_c: 25                   # paper Table 1 (4), T0 = T_inf
+
+eabs:
+  cycle_s: 0.005                  # assumption: 5 ms ECU cycle, typical of motorcycle ABS controllers
+  slip_dump: 0.25                 # assumption: dump above 25 % skid (past the 20 % peak of both presets)
+  slip_reapply: 0.10              # assumption: reapply once skid is back under 10 %
+  decel_hold_m_s2: 30.0           # assumption: hold when the wheel's rim decelerates faster than about 3 g (no vehicle brakes that hard)
+  accel_hold_m_s2: 10.0           # assumption: after a dump, hold while the rim re-accelerates faster than about 1 g
+  dump_tau_s: 0.015               # assumption: outlet valve empties the caliper with a 15 ms time constant
+  reapply_rate_bar_s: 400         # assumption: pulsed inlet raises the caliper at 400 bar/s
+  min_speed_kmh: 5.0              # assumption: ABS stops regulating below 5 km/h, as production units do
+
+test:
+  initial_speed_kmh: 60           # paper Table 1 (4)
+  lever_force_n: 460              # paper Table 1 (4), maximum operating force (its ref. [26])
+  rise_time_s: 0.1                # assumption: the paper does not say how fast the operating force rises; 0.1 s is a panic grab
+  lever_profile: []               # changes after the ramp, e.g. [{t_s: 2.0, lever_force_n: 0, ramp_s: 0.05}] (release) or a table of such points
+
+sim:
+  dt_s: 0.001                     # host step (the vehicle); 1 ms as the HIL loop
+  rig_substeps: 4                 # rig steps per host step (the prototype's own finer rate)
+  max_time_s: 60.0                # a stop that has not ended by then is reported as not stopped
+
+rig:
+  spinup_accel_rad_s2: 40.0       # assumption: the road motor spins the wheel up at 40 rad/s^2 (60 km/h in 1.7 s)

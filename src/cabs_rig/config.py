@@ -1,0 +1,373 @@
+"""Rig configs: load a YAML file, apply ``--set KEY=VALUE``, validate, resolve.
+
+A config is a nested mapping (see ``rig_configs/paper.yaml``, which ships inside the
+package as the default). Every key is declared in :data:`SPEC` with its type and its
+physically possible range; an unknown key, a wrong type, a missing value or an impossible
+value raises :class:`~cabs_rig.errors.ConfigError` naming the key and the file.
+"""
+
+from __future__ import annotations
+
+import copy
+import hashlib
+import json
+import math
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from .errors import ConfigError
+
+DEFAULT_CONFIG_NAME = "paper.yaml"
+
+INF = math.inf
+
+
+@dataclass(frozen=True)
+class Key:
+    """Declaration of one config key: kind and the closed range a value must lie in."""
+
+    kind: str  # "float", "int", "bool", "str", "list"
+    lo: float = -INF
+    hi: float = INF
+    nullable: bool = False
+    choices: tuple[str, ...] = ()
+    lo_open: bool = False  # lo itself is not allowed (e.g. a mass must be > 0)
+
+
+def _pos(hi: float = INF) -> Key:
+    return Key("float", 0.0, hi, lo_open=True)
+
+
+def _nonneg(hi: float = INF) -> Key:
+    return Key("float", 0.0, hi)
+
+
+MU = Key("float", 0.0, 2.0)
+SURFACES = ("dry", "wet")
+
+SPEC: dict[str, Key] = {
+    "system": Key("str", choices=("cabs", "original", "eabs")),
+    "vehicle.mass_kg": _pos(),
+    "vehicle.rider_mass_kg": _nonneg(),
+    "vehicle.gravity_m_s2": _pos(),
+    "vehicle.braked_wheel_load_share": Key("float", 0.0, 1.0, lo_open=True),
+    "flywheel.radius_m": _pos(),
+    "flywheel.inertia_kg_m2": _pos(),
+    "wheel.radius_m": _pos(),
+    "wheel.inertia_kg_m2": _pos(),
+    "wheel.rolling_resistance": Key("float", 0.0, 0.5),
+    "tyre.relaxation_length_m": _nonneg(5.0),
+    "tyre.slip_min_speed_m_s": _pos(5.0),
+    "road.surface": Key("str", choices=SURFACES),
+    "road.peak_slip": Key("float", 0.0, 1.0, nullable=True, lo_open=True),
+    "road.peak_mu": Key("float", 0.0, 2.0, nullable=True, lo_open=True),
+    "road.locked_mu": Key("float", 0.0, 2.0, nullable=True, lo_open=True),
+    "road.profile": Key("list"),
+    "brakes.lever_ratio": _pos(),
+    "brakes.pad_mu": MU,
+    "brakes.p1_ratio": _nonneg(),
+    "brakes.p2_ratio": _nonneg(),
+    "brakes.rd1_m": _pos(1.0),
+    "brakes.rd2_m": _pos(1.0),
+    "brakes.original_ratio": _nonneg(),
+    "brakes.master_bore_m": _pos(0.1),
+    "brakes.tau1_s": _nonneg(10.0),
+    "brakes.tau2_s": _nonneg(10.0),
+    "cbd.gear_ratio": _pos(100.0),
+    "cbd.mass_kg": _pos(),
+    "cbd.n_shoes": Key("int", 1, 12),
+    "cbd.shoe_mass_kg": _pos(),
+    "cbd.r_cm_m": _pos(1.0),
+    "cbd.r2_m": _pos(1.0),
+    "cbd.drum_radius_m": _pos(1.0),
+    "cbd.pivot_radius_m": _pos(1.0),
+    "cbd.theta1_deg": Key("float", 0.0, 180.0),
+    "cbd.theta2_deg": Key("float", 0.0, 180.0, lo_open=True),
+    "cbd.lining_width_m": _pos(1.0),
+    "cbd.trailing_shoes": Key("bool"),
+    "cbd.spring_rate_n_m": _nonneg(),
+    "cbd.spring_preload_m": _nonneg(1.0),
+    "cbd.spring_stretch_engaged_m": _nonneg(1.0),
+    "cbd.rs1_m": _nonneg(1.0),
+    "cbd.rs2_m": _nonneg(1.0),
+    "cbd.bushing_friction_n": _nonneg(),
+    "cbd.r3_m": _nonneg(1.0),
+    "cbd.rotor_inertia_kg_m2": _nonneg(),
+    "cbd.mu_static": MU,
+    "cbd.mu_floor": MU,
+    "cbd.specific_heat_j_kg_c": _pos(),
+    "cbd.surface_area_m2": _pos(),
+    "cbd.convection_w_m2_c": _pos(),
+    "cbd.ambient_c": Key("float", -60.0, 80.0),
+    "eabs.cycle_s": _pos(1.0),
+    "eabs.slip_dump": Key("float", 0.0, 1.0),
+    "eabs.slip_reapply": Key("float", 0.0, 1.0),
+    "eabs.decel_hold_m_s2": _pos(),
+    "eabs.accel_hold_m_s2": _pos(),
+    "eabs.dump_tau_s": _pos(10.0),
+    "eabs.reapply_rate_bar_s": _pos(),
+    "eabs.min_speed_kmh": _nonneg(),
+    "test.initial_speed_kmh": _pos(300.0),
+    "test.lever_force_n": _nonneg(2000.0),
+    "test.rise_time_s": _nonneg(60.0),
+    "test.lever_profile": Key("list"),
+    "sim.dt_s": Key("float", 0.0, 0.1, lo_open=True),
+    "sim.rig_substeps": Key("int", 1, 1000),
+    "sim.max_time_s": _pos(3600.0),
+    "rig.spinup_accel_rad_s2": _pos(),
+}
+
+#: Keys that hold a mapping of names to road presets.
+PRESET_KEYS = ("peak_slip", "peak_mu", "locked_mu")
+
+
+def default_config_path() -> Path:
+    """The default config shipped in the package (identical to ``rig_configs/paper.yaml``)."""
+    return Path(str(resources.files("cabs_rig") / "data" / DEFAULT_CONFIG_NAME))
+
+
+def _flatten(tree: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    flat: dict[str, Any] = {}
+    for k, v in tree.items():
+        key = f"{prefix}{k}"
+        if isinstance(v, dict) and key != "road_presets":
+            flat.update(_flatten(v, key + "."))
+        else:
+            flat[key] = v
+    return flat
+
+
+def _check_value(key: str, value: Any, source: str) -> Any:
+    spec = SPEC[key]
+    if value is None:
+        if spec.nullable:
+            return None
+        raise ConfigError("missing value", key=key, source=source)
+    if spec.kind == "bool":
+        if not isinstance(value, bool):
+            raise ConfigError(f"expected true or false, got {value!r}", key=key, source=source)
+        return value
+    if spec.kind == "str":
+        if not isinstance(value, str) or value not in spec.choices:
+            raise ConfigError(f"expected one of {', '.join(spec.choices)}, got {value!r}", key=key, source=source)
+        return value
+    if spec.kind == "list":
+        if not isinstance(value, list):
+            raise ConfigError(f"expected a list, got {value!r}", key=key, source=source)
+        return value
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ConfigError(f"expected a number, got {value!r}", key=key, source=source)
+    if spec.kind == "int":
+        if isinstance(value, float) and not value.is_integer():
+            raise ConfigError(f"expected a whole number, got {value!r}", key=key, source=source)
+        value = int(value)
+    else:
+        value = float(value)
+    if not math.isfinite(value):
+        raise ConfigError(f"expected a finite number, got {value!r}", key=key, source=source)
+    below = value <= spec.lo if spec.lo_open else value < spec.lo
+    if below or value > spec.hi:
+        lo = f"> {spec.lo:g}" if spec.lo_open else f">= {spec.lo:g}"
+        raise ConfigError(f"value {value:g} is not physically possible (must be {lo} and <= {spec.hi:g})",
+                          key=key, source=source)
+    return value
+
+
+def _check_preset(name: str, entry: Any, source: str) -> dict[str, float]:
+    key = f"road_presets.{name}"
+    if not isinstance(entry, dict) or set(entry) != set(PRESET_KEYS):
+        raise ConfigError(f"a road preset needs exactly {', '.join(PRESET_KEYS)}", key=key, source=source)
+    out = {}
+    for k in PRESET_KEYS:
+        spec_key = f"road.{k}"
+        try:
+            out[k] = _check_value(spec_key, entry[k], source)
+        except ConfigError as err:
+            raise ConfigError(str(err).split(" (key")[0], key=f"{key}.{k}", source=source) from err
+        if out[k] is None:
+            raise ConfigError("missing value", key=f"{key}.{k}", source=source)
+    _check_road_triple(out, key, source)
+    return out
+
+
+def _check_road_triple(road: dict[str, float], key: str, source: str) -> None:
+    if not road["peak_mu"] > road["locked_mu"]:
+        raise ConfigError(
+            f"peak_mu ({road['peak_mu']:g}) must exceed locked_mu ({road['locked_mu']:g}) for the Kiencke-Daiss curve",
+            key=key, source=source)
+
+
+@dataclass
+class Config:
+    """A validated config: ``data`` the nested mapping after ``--set``, ``source`` where it came from."""
+
+    data: dict[str, Any]
+    source: str
+
+    def get(self, key: str) -> Any:
+        node: Any = self.data
+        for part in key.split("."):
+            node = node[part]
+        return node
+
+    def flat(self) -> dict[str, Any]:
+        return _flatten(self.data)
+
+    def canonical_json(self) -> str:
+        """The resolved config as canonical JSON (sorted keys), the input of :meth:`hash`."""
+        return json.dumps(self.data, sort_keys=True, separators=(",", ":"))
+
+    def hash(self) -> str:
+        """SHA-256 of the resolved config (hex)."""
+        return hashlib.sha256(self.canonical_json().encode()).hexdigest()
+
+    def road_name(self) -> str:
+        """The road preset's name, or ``custom`` when a Kiencke-Daiss value overrides it."""
+        if any(self.get(f"road.{k}") is not None for k in PRESET_KEYS):
+            return "custom"
+        return str(self.get("road.surface"))
+
+    def road_triple(self, surface: str | None = None, overrides: dict[str, Any] | None = None) -> dict[str, float]:
+        """Kiencke-Daiss ``(peak_slip, peak_mu, locked_mu)`` of the start road (or of a profile entry)."""
+        presets = self.data["road_presets"]
+        if overrides is None:
+            overrides = {k: self.get(f"road.{k}") for k in PRESET_KEYS}
+        base = dict(presets[surface or self.get("road.surface")])
+        for k, v in overrides.items():
+            if v is not None:
+                base[k] = float(v)
+        return base
+
+
+def _parse_set(item: str) -> tuple[str, Any]:
+    if "=" not in item:
+        raise ConfigError(f"--set expects KEY=VALUE, got {item!r}", source="--set")
+    key, _, text = item.partition("=")
+    key = key.strip()
+    try:
+        value = yaml.safe_load(text) if text.strip() else None
+    except yaml.YAMLError as err:
+        raise ConfigError(f"cannot parse value {text!r}", key=key, source="--set") from err
+    return key, value
+
+
+def set_key(tree: dict[str, Any], key: str, value: Any) -> None:
+    """Set a dotted key in a nested mapping (the key must already exist)."""
+    parts = key.split(".")
+    node = tree
+    for part in parts[:-1]:
+        node = node[part]
+    node[parts[-1]] = value
+
+
+def validate(tree: Any, source: str) -> Config:
+    """Check a loaded tree against :data:`SPEC`; raise :class:`ConfigError` on the first fault."""
+    if not isinstance(tree, dict):
+        raise ConfigError("a config must be a mapping of keys", source=source)
+    flat = _flatten(tree)
+    for key in flat:
+        if key not in SPEC and key != "road_presets":
+            raise ConfigError("unknown key", key=key, source=source)
+    for key in SPEC:
+        if key not in flat:
+            raise ConfigError("missing value", key=key, source=source)
+        set_key(tree, key, _check_value(key, flat[key], source))
+    presets = tree.get("road_presets")
+    if not isinstance(presets, dict):
+        raise ConfigError("missing road presets", key="road_presets", source=source)
+    for name in SURFACES:
+        if name not in presets:
+            raise ConfigError(f"missing preset '{name}'", key="road_presets", source=source)
+    for name, entry in presets.items():
+        presets[name] = _check_preset(name, entry, source)
+    cfg = Config(tree, source)
+    _check_road_triple(cfg.road_triple(), "road", source)
+    if cfg.get("cbd.theta2_deg") <= cfg.get("cbd.theta1_deg"):
+        raise ConfigError("theta2_deg must exceed theta1_deg", key="cbd.theta2_deg", source=source)
+    _check_profiles(cfg)
+    return cfg
+
+
+def _check_profiles(cfg: Config) -> None:
+    src = cfg.source
+    last = -INF
+    for i, entry in enumerate(cfg.get("road.profile")):
+        key = f"road.profile[{i}]"
+        if not isinstance(entry, dict) or "t_s" not in entry:
+            raise ConfigError("a road profile entry is a mapping with t_s and a surface or road values",
+                              key=key, source=src)
+        extra = set(entry) - {"t_s", "surface", *PRESET_KEYS}
+        if extra:
+            raise ConfigError(f"unknown key {sorted(extra)[0]!r}", key=key, source=src)
+        t = _num(entry["t_s"], f"{key}.t_s", src, 0.0)
+        if t < last:
+            raise ConfigError("profile times must not decrease", key=f"{key}.t_s", source=src)
+        last = t
+        surface = entry.get("surface", cfg.get("road.surface"))
+        if surface not in cfg.data["road_presets"]:
+            raise ConfigError(f"unknown surface {surface!r}", key=f"{key}.surface", source=src)
+        for k in PRESET_KEYS:
+            if k in entry:
+                hi = 1.0 if k == "peak_slip" else 2.0
+                v = _num(entry[k], f"{key}.{k}", src, 0.0, hi)
+                if v <= 0.0:
+                    raise ConfigError("must be > 0", key=f"{key}.{k}", source=src)
+        _check_road_triple(cfg.road_triple(surface, {k: entry.get(k) for k in PRESET_KEYS}), key, src)
+    last = -INF
+    for i, entry in enumerate(cfg.get("test.lever_profile")):
+        key = f"test.lever_profile[{i}]"
+        if not isinstance(entry, dict) or "t_s" not in entry or "lever_force_n" not in entry:
+            raise ConfigError("a lever profile entry is a mapping with t_s, lever_force_n and optional ramp_s",
+                              key=key, source=src)
+        extra = set(entry) - {"t_s", "lever_force_n", "ramp_s"}
+        if extra:
+            raise ConfigError(f"unknown key {sorted(extra)[0]!r}", key=key, source=src)
+        t = _num(entry["t_s"], f"{key}.t_s", src, 0.0)
+        if t < last:
+            raise ConfigError("profile times must not decrease", key=f"{key}.t_s", source=src)
+        _num(entry["lever_force_n"], f"{key}.lever_force_n", src, 0.0, 2000.0)
+        last = t + _num(entry.get("ramp_s", 0.0), f"{key}.ramp_s", src, 0.0, 60.0)
+
+
+def _num(value: Any, key: str, source: str, lo: float = -INF, hi: float = INF) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise ConfigError(f"expected a number, got {value!r}", key=key, source=source)
+    if value < lo or value > hi:
+        raise ConfigError(f"value {value:g} is not physically possible (must be in {lo:g}..{hi:g})",
+                          key=key, source=source)
+    return float(value)
+
+
+def load(path: str | Path | None = None, sets: list[str] | tuple[str, ...] = ()) -> Config:
+    """Load ``path`` (default: the packaged paper config), apply ``KEY=VALUE`` strings, validate."""
+    p = Path(path) if path is not None else default_config_path()
+    source = str(path) if path is not None else f"<default {DEFAULT_CONFIG_NAME}>"
+    try:
+        text = p.read_text()
+    except OSError as err:
+        raise ConfigError(f"cannot read config: {err.strerror or err}", source=source) from err
+    try:
+        tree = yaml.safe_load(text)
+    except yaml.YAMLError as err:
+        mark = getattr(err, "problem_mark", None)
+        where = f" at line {mark.line + 1}" if mark is not None else ""
+        raise ConfigError(f"not valid YAML{where}", source=source) from err
+    cfg = validate(tree, source)
+    if sets:
+        cfg = apply_sets(cfg, sets)
+    return cfg
+
+
+def apply_sets(cfg: Config, sets: list[str] | tuple[str, ...]) -> Config:
+    """A new config with ``KEY=VALUE`` overrides applied and validated (source names ``--set``)."""
+    tree = copy.deepcopy(cfg.data)
+    for item in sets:
+        key, value = _parse_set(item)
+        if key not in SPEC:
+            raise ConfigError("unknown key", key=key, source="--set")
+        set_key(tree, key, value)
+    return validate(tree, f"{cfg.source} with --set")

@@ -1,0 +1,220 @@
+"""The rig side of the model: wheel, tyre contact, brakes, CBD, e-ABS, hydraulics, heat.
+
+This is what the dynamometer hardware *is*; the simulated prototype runs it as a CAN node
+and the offline simulator calls the same functions. One call of :func:`rig_substep`
+advances the rig state vector ``x`` (layout in :mod:`.layout`) by ``dt`` given the host's
+inputs: lever force, vehicle speed, road (as Kiencke-Daiss coefficients) and rig mode.
+:func:`rig_cycle` runs the substeps of one host cycle and returns the mean tyre force
+over it, the only physical quantity that goes back to the host.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ._jit import njit
+from .brakes import disc_torque_nm, lag_step, line_pressure_pa
+from .cbd import clutch_torque_nm, torque_capacity_nm
+from .eabs import APPLY, controller_phase, modulated_pressure_pa
+from .layout import (
+    N_STATE, P_AMBIENT_C, P_CBD_BUSHING_MOMENT_NM, P_CBD_CENTRIFUGAL_MOMENT_PER_W2,
+    P_CBD_CONDUCTANCE_W_PER_C, P_CBD_ENGAGE_SPEED_RAD_S, P_CBD_FRICTION_MOMENT_PER_PA,
+    P_CBD_HEAT_CAPACITY_J_PER_C, P_CBD_NORMAL_MOMENT_PER_PA, P_CBD_RELEASE_SPEED_RAD_S, P_CBD_SIGMA,
+    P_CBD_SPRING_MOMENT_NM, P_CBD_TORQUE_PER_PA, P_EABS_ACCEL_HOLD_M_S2, P_EABS_CYCLE_S,
+    P_EABS_DECEL_HOLD_M_S2, P_EABS_DUMP_TAU_S, P_EABS_MIN_SPEED_M_S, P_EABS_REAPPLY_RATE_PA_S,
+    P_EABS_SLIP_DUMP, P_EABS_SLIP_REAPPLY, P_GEAR_RATIO, P_LEVER_RATIO, P_MASTER_AREA_M2, P_MU_FLOOR,
+    P_MU_STATIC, P_NORMAL_LOAD_N, P_P1_RATIO, P_P2_RATIO, P_PAD_MU, P_RD1_M, P_RD2_M,
+    P_RELAXATION_LENGTH_M, P_ROLLING_RESISTANCE, P_SLIP_MIN_SPEED_M_S, P_SPINUP_ACCEL_RAD_S2,
+    P_SYSTEM, P_TAU1_S, P_TAU2_S, P_WHEEL_INERTIA_KG_M2, P_WHEEL_RADIUS_M, X_BRAKE1_TORQUE_NM,
+    X_BRAKE_TORQUE_NM, X_CBD_ENGAGED, X_CBD_TEMP_C, X_CBD_TORQUE_NM, X_E_BRAKE1_J, X_E_BRAKE2_J,
+    X_E_ROLLING_J, X_E_SHOES_J, X_E_TYRE_SLIP_J, X_EABS_DECEL_M_S2, X_EABS_LAST_WHEEL_SPEED_RAD_S,
+    X_EABS_PHASE, X_EABS_TIMER_S, X_INLET_PA, X_KAPPA, X_LEVER_FORCE_N, X_P1_PA, X_P2_PA,
+    X_SHOES_SLIPPING, X_TIME_S, X_TYRE_FORCE_N, X_WHEEL_SPEED_RAD_S,
+)
+from .lining import kinetic_mu
+from .thermal import temperature_step
+from .wheel import wheel_step
+
+SYSTEM_CABS = 0
+SYSTEM_ORIGINAL = 1
+SYSTEM_EABS = 2
+SYSTEM_NAMES = ("cabs", "original", "eabs")
+
+MODE_IDLE = 0
+MODE_ARMED = 1
+MODE_RUN = 2
+MODE_SAFE = 3
+
+
+def initial_state(p: np.ndarray, wheel_speed_rad_s: float) -> np.ndarray:
+    """Rig state at rest pressure and ambient temperature, wheel turning at ``wheel_speed_rad_s``.
+
+    The CBD starts engaged when its rotor is above the engagement speed (it was spun up).
+    """
+    x = np.zeros(N_STATE)
+    x[X_WHEEL_SPEED_RAD_S] = wheel_speed_rad_s
+    x[X_CBD_TEMP_C] = p[P_AMBIENT_C]
+    x[X_EABS_LAST_WHEEL_SPEED_RAD_S] = wheel_speed_rad_s
+    x[X_EABS_PHASE] = APPLY
+    if int(p[P_SYSTEM]) == SYSTEM_CABS and wheel_speed_rad_s * p[P_GEAR_RATIO] >= p[P_CBD_ENGAGE_SPEED_RAD_S]:
+        x[X_CBD_ENGAGED] = 1.0
+    return x
+
+
+@njit
+def rig_substep(x: np.ndarray, p: np.ndarray, dt: float, mode: int, lever_force_n: float,
+                vehicle_speed_m_s: float, ka: float, kb: float, kc: float) -> float:
+    """Advance the rig by ``dt`` (s) in place; returns the tyre force (N) over the step.
+
+    ``mode``: RUN emulates the road and applies the lever force; ARMED releases the lever
+    and lets the road motor hold the wheel at the vehicle speed (spin-up at a limited
+    acceleration); IDLE and SAFE release the lever and let the road motor coast (no tyre
+    force). The returned force is what the rig's sensor reads: the road motor's torque
+    over the wheel radius.
+    """
+    system = int(p[P_SYSTEM])
+    r = p[P_WHEEL_RADIUS_M]
+    inertia = p[P_WHEEL_INERTIA_KG_M2]
+    w = x[X_WHEEL_SPEED_RAD_S]
+    if mode != MODE_RUN:
+        lever_force_n = 0.0
+    x[X_LEVER_FORCE_N] = lever_force_n
+
+    # Hydraulics: one master cylinder, each caliper lags the line pressure.
+    line = line_pressure_pa(lever_force_n, p[P_LEVER_RATIO], p[P_MASTER_AREA_M2])
+    x[X_INLET_PA] = lag_step(x[X_INLET_PA], line, dt, p[P_TAU1_S])
+    if system == SYSTEM_CABS:
+        x[X_P1_PA] = x[X_INLET_PA]
+        x[X_P2_PA] = lag_step(x[X_P2_PA], line, dt, p[P_TAU2_S])
+    elif system == SYSTEM_EABS:
+        x[X_EABS_TIMER_S] += dt
+        if x[X_EABS_TIMER_S] >= p[P_EABS_CYCLE_S] - 1e-12:
+            # The ECU's own cycle: estimate wheel deceleration, pick the valve phase.
+            x[X_EABS_DECEL_M_S2] = (x[X_EABS_LAST_WHEEL_SPEED_RAD_S] - w) * r / x[X_EABS_TIMER_S]
+            x[X_EABS_LAST_WHEEL_SPEED_RAD_S] = w
+            x[X_EABS_TIMER_S] = 0.0
+            vf = vehicle_speed_m_s if vehicle_speed_m_s > p[P_SLIP_MIN_SPEED_M_S] else p[P_SLIP_MIN_SPEED_M_S]
+            slip = (vehicle_speed_m_s - w * r) / vf
+            x[X_EABS_PHASE] = controller_phase(
+                int(x[X_EABS_PHASE]), slip, x[X_EABS_DECEL_M_S2], vehicle_speed_m_s,
+                p[P_EABS_SLIP_DUMP], p[P_EABS_SLIP_REAPPLY], p[P_EABS_DECEL_HOLD_M_S2],
+                p[P_EABS_ACCEL_HOLD_M_S2], p[P_EABS_MIN_SPEED_M_S])
+        p1, phase = modulated_pressure_pa(int(x[X_EABS_PHASE]), x[X_P1_PA], x[X_INLET_PA], dt,
+                                          p[P_EABS_DUMP_TAU_S], p[P_EABS_REAPPLY_RATE_PA_S])
+        x[X_P1_PA] = p1
+        x[X_EABS_PHASE] = phase
+    else:
+        x[X_P1_PA] = x[X_INLET_PA]
+
+    t1 = disc_torque_nm(x[X_P1_PA], p[P_P1_RATIO], p[P_MASTER_AREA_M2], p[P_PAD_MU], p[P_RD1_M])
+
+    # CBD: the rotor turns at K w; shoes engage and release with the bushing's hysteresis.
+    k = p[P_GEAR_RATIO]
+    trans = 0.0
+    shoes_slip = False
+    if system == SYSTEM_CABS:
+        rotor = k * w
+        engaged = x[X_CBD_ENGAGED] > 0.5
+        if engaged and rotor < p[P_CBD_RELEASE_SPEED_RAD_S]:
+            engaged = False
+        elif not engaged and rotor >= p[P_CBD_ENGAGE_SPEED_RAD_S]:
+            engaged = True
+        x[X_CBD_ENGAGED] = 1.0 if engaged else 0.0
+        if engaged:
+            t2 = disc_torque_nm(x[X_P2_PA], p[P_P2_RATIO], p[P_MASTER_AREA_M2], p[P_PAD_MU], p[P_RD2_M])
+            mu_s = p[P_MU_STATIC]
+            mu_k = kinetic_mu(x[X_CBD_TEMP_C], mu_s, p[P_MU_FLOOR])
+            cap_s = torque_capacity_nm(rotor, mu_s, p[P_CBD_CENTRIFUGAL_MOMENT_PER_W2], p[P_CBD_SPRING_MOMENT_NM],
+                                       p[P_CBD_BUSHING_MOMENT_NM], p[P_CBD_NORMAL_MOMENT_PER_PA],
+                                       p[P_CBD_FRICTION_MOMENT_PER_PA], p[P_CBD_SIGMA], p[P_CBD_TORQUE_PER_PA])
+            cap_k = torque_capacity_nm(rotor, mu_k, p[P_CBD_CENTRIFUGAL_MOMENT_PER_W2], p[P_CBD_SPRING_MOMENT_NM],
+                                       p[P_CBD_BUSHING_MOMENT_NM], p[P_CBD_NORMAL_MOMENT_PER_PA],
+                                       p[P_CBD_FRICTION_MOMENT_PER_PA], p[P_CBD_SIGMA], p[P_CBD_TORQUE_PER_PA])
+            trans, shoes_slip = clutch_torque_nm(t2, cap_s, cap_k, x[X_SHOES_SLIPPING] > 0.5)
+    x[X_SHOES_SLIPPING] = 1.0 if shoes_slip else 0.0
+
+    brake = t1 + k * trans
+    rolling = p[P_ROLLING_RESISTANCE] * p[P_NORMAL_LOAD_N] * r if w > 0.0 else 0.0
+    n_load = p[P_NORMAL_LOAD_N]
+
+    if mode == MODE_RUN:
+        w_new, kappa, f, applied, rolling = wheel_step(
+            w, x[X_KAPPA], dt, vehicle_speed_m_s, r, inertia, n_load, ka, kb, kc, brake, t1, rolling,
+            p[P_RELAXATION_LENGTH_M], p[P_SLIP_MIN_SPEED_M_S])
+        x[X_KAPPA] = kappa
+    else:
+        # The road motor: speed-controlled towards the vehicle speed when armed (the tyre
+        # force reads its torque over the wheel radius), coasting without torque otherwise.
+        if mode == MODE_ARMED:
+            target = vehicle_speed_m_s / r
+            step = p[P_SPINUP_ACCEL_RAD_S2] * dt
+            w_new = target if abs(target - w) <= step else (w + step if target > w else w - step)
+            if w_new < 0.0:
+                w_new = 0.0
+            applied = brake if w_new > 0.0 or w > 0.0 else 0.0
+            if w_new <= 0.0 and w <= 0.0:
+                rolling = 0.0
+            f = (inertia * (w_new - w) / dt + applied + rolling) / r
+        else:
+            f = 0.0
+            drag = brake + rolling
+            w_new = w - drag * dt / inertia
+            if w_new < 0.0:
+                w_new = 0.0
+            passed = inertia * (w - w_new) / dt
+            applied = passed * brake / drag if drag > 0.0 else 0.0
+            rolling = passed * rolling / drag if drag > 0.0 else 0.0
+        x[X_KAPPA] = (vehicle_speed_m_s - w_new * r) / max(vehicle_speed_m_s, p[P_SLIP_MIN_SPEED_M_S])
+
+    # Share the applied torque between brake 1 and the CBD path in proportion to capacity.
+    if brake > 0.0:
+        t1_applied = applied * t1 / brake
+        cbd_applied = applied - t1_applied
+    else:
+        t1_applied = 0.0
+        cbd_applied = 0.0
+    w_avg = 0.5 * (w + w_new)
+    x[X_E_BRAKE1_J] += t1_applied * w_avg * dt
+    cbd_heat = cbd_applied * w_avg * dt
+    if shoes_slip:
+        x[X_E_SHOES_J] += cbd_heat
+        shoe_power = cbd_heat / dt
+    else:
+        x[X_E_BRAKE2_J] += cbd_heat
+        shoe_power = 0.0
+    x[X_E_ROLLING_J] += rolling * w_avg * dt
+    x[X_E_TYRE_SLIP_J] += f * (vehicle_speed_m_s - w_avg * r) * dt if mode == MODE_RUN else 0.0
+    if system == SYSTEM_CABS:
+        x[X_CBD_TEMP_C] = temperature_step(x[X_CBD_TEMP_C], shoe_power, dt, p[P_CBD_HEAT_CAPACITY_J_PER_C],
+                                           p[P_CBD_CONDUCTANCE_W_PER_C], p[P_AMBIENT_C])
+    x[X_WHEEL_SPEED_RAD_S] = w_new
+    x[X_TYRE_FORCE_N] = f
+    x[X_BRAKE_TORQUE_NM] = applied
+    x[X_BRAKE1_TORQUE_NM] = t1_applied
+    x[X_CBD_TORQUE_NM] = cbd_applied
+    x[X_TIME_S] += dt
+    return f
+
+
+@njit
+def rig_cycle(x: np.ndarray, p: np.ndarray, dt: float, substeps: int, mode: int, lever_force_n: float,
+              vehicle_speed_m_s: float, ka: float, kb: float, kc: float, out: np.ndarray) -> float:
+    """Run one host cycle of ``dt`` as ``substeps`` rig steps; return the mean tyre force (N).
+
+    ``out`` (length >= 3) receives the cycle means of the brake torque on the wheel, of
+    brake 1's and of the CBD path's share (N m).
+    """
+    h = dt / substeps
+    f_sum = 0.0
+    tb = 0.0
+    t1 = 0.0
+    tc = 0.0
+    for _ in range(substeps):
+        f_sum += rig_substep(x, p, h, mode, lever_force_n, vehicle_speed_m_s, ka, kb, kc)
+        tb += x[X_BRAKE_TORQUE_NM]
+        t1 += x[X_BRAKE1_TORQUE_NM]
+        tc += x[X_CBD_TORQUE_NM]
+    out[0] = tb / substeps
+    out[1] = t1 / substeps
+    out[2] = tc / substeps
+    return f_sum / substeps

@@ -1,0 +1,25 @@
+"""Heat balance of the CBD (paper eq. 9-11).
+
+The paper writes the balance per step as ``E_f0 + E_w0 - T_cbd Dw dt = E_f + E_w + Q`` with
+``Q = m c_p (T - T0) + h A_s (T_s - T_inf) dt`` and the shoes evenly heated (``T_s = T``).
+Physically the shoes are heated by their slip work on the housing: transmitted torque
+times slip speed, ``T_cbd * (K w_w - w_housing)``. While brake 2 holds the housing
+(``w_housing = 0``) that is ``T_cbd K w_w``, the paper's ``T_cbd * Dw`` when ``Dw`` is read as
+the CBD's speed relative to the housing. While the shoes stick, the slip (and the heat) is
+in brake 2's pads instead, and the CBD is only cooled.
+"""
+
+from __future__ import annotations
+
+import math
+
+from ._jit import njit
+
+
+@njit
+def temperature_step(temp_c: float, heat_power_w: float, dt_s: float, heat_capacity_j_per_c: float,
+                     conductance_w_per_c: float, ambient_c: float) -> float:
+    """Lumped temperature after ``dt_s``: ``C dT/dt = P - G (T - T_inf)``, solved exactly for
+    constant ``P`` over the step (stable for any step)."""
+    t_eq = ambient_c + heat_power_w / conductance_w_per_c
+    return t_eq + (temp_c - t_eq) * math.exp(-dt_s * conductance_w_per_c / heat_capacity_j_per_c)

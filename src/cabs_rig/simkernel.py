@@ -1,0 +1,183 @@
+"""The compiled stop loop shared by one stop and a batch of stops.
+
+One host step: interpolate the lever force and the road at ``t``, run the rig side for
+the step (:func:`cabs_rig.model.rig.rig_cycle`), step the vehicle from the mean tyre force
+(:func:`cabs_rig.model.vehicle.vehicle_step`), update the summary. This is the offline
+twin of the HIL loop, where the rig side runs on the prototype and only the vehicle step
+runs on the host.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+from .model import layout as L
+from .model.rig import MODE_RUN, rig_cycle
+from .model.vehicle import vehicle_step
+
+#: Columns of a stop's history (one row per host step, at the step's end).
+HIST_COLUMNS = (
+    "time_s", "vehicle_speed_m_s", "wheel_speed_rad_s", "skid_ratio", "tyre_force_n", "brake_torque_nm",
+    "brake1_torque_nm", "cbd_torque_nm", "lever_force_n", "p1_bar", "p2_bar", "cbd_temp_c", "cbd_engaged",
+    "shoes_slipping", "eabs_phase", "distance_m",
+)
+H = {name: i for i, name in enumerate(HIST_COLUMNS)}
+N_HIST = len(HIST_COLUMNS)
+
+#: Summary slots filled by the kernel.
+SUMMARY_FIELDS = (
+    "stopped", "stop_time_s", "stop_distance_m", "peak_skid_ratio", "wheel_locked", "lock_time_s",
+    "max_brake_torque_nm", "max_cbd_temp_c", "cbd_disengage_speed_m_s", "energy_balance_error",
+    "initial_energy_j", "final_energy_j", "e_brake1_j", "e_brake2_j", "e_shoes_j", "e_tyre_slip_j",
+    "e_rolling_j", "steps",
+)
+S = {name: i for i, name in enumerate(SUMMARY_FIELDS)}
+N_SUMMARY = len(SUMMARY_FIELDS)
+
+#: Skid and lock are read while the vehicle is above this speed (5 km/h).
+READ_SPEED_M_S = 5.0 / 3.6
+#: A wheel counts as locked when skid stays above this ...
+LOCK_SKID = 0.99
+#: ... for at least this long (s).
+LOCK_MIN_S = 0.020
+
+
+@njit(cache=True, nogil=True)
+def profile_value(t: float, times: np.ndarray, values: np.ndarray, n: int) -> float:
+    """Piecewise-linear profile at ``t`` over its first ``n`` breakpoints (held outside them;
+    two breakpoints at one time make a step)."""
+    if t <= times[0]:
+        return values[0]
+    i = 0
+    while i + 1 < n and times[i + 1] <= t:
+        i += 1
+    if i + 1 >= n:
+        return values[n - 1]
+    t0 = times[i]
+    t1 = times[i + 1]
+    if t1 <= t0:
+        return values[i + 1]
+    return values[i] + (values[i + 1] - values[i]) * (t - t0) / (t1 - t0)
+
+
+@njit(cache=True, nogil=True)
+def run_stop(p: np.ndarray, x: np.ndarray, dt: float, substeps: int, v0: float, lever_t: np.ndarray,
+             lever_n: np.ndarray, n_lever: int, road_t: np.ndarray, road_kd: np.ndarray, n_road: int,
+             max_time: float, hist: np.ndarray, summary: np.ndarray) -> int:
+    """Integrate one stop from ``v0`` (m/s) with rig state ``x``; fill ``summary`` and, when it
+    has rows, ``hist``. Returns the number of host steps taken."""
+    mass = p[L.P_VEHICLE_MASS_KG]
+    radius = p[L.P_WHEEL_RADIUS_M]
+    inertia = p[L.P_WHEEL_INERTIA_KG_M2]
+    v = v0
+    dist = 0.0
+    t = 0.0
+    w0 = x[L.X_WHEEL_SPEED_RAD_S]
+    e0 = 0.5 * mass * v * v + 0.5 * inertia * w0 * w0
+    out = np.zeros(3)
+    peak = 0.0
+    lock_run = 0.0
+    lock_start = -1.0
+    locked = False
+    lock_time = math.nan
+    max_tb = 0.0
+    max_temp = x[L.X_CBD_TEMP_C]
+    dis_speed = math.nan
+    engaged_prev = x[L.X_CBD_ENGAGED] > 0.5
+    seg = 0
+    steps = 0
+    stopped = False
+    n_rows = hist.shape[0]
+    max_steps = int(math.ceil(max_time / dt))
+    while steps < max_steps:
+        lever = profile_value(t, lever_t, lever_n, n_lever)
+        while seg + 1 < n_road and road_t[seg + 1] <= t:
+            seg += 1
+        f = rig_cycle(x, p, dt, substeps, MODE_RUN, lever, v, road_kd[seg, 0], road_kd[seg, 1],
+                      road_kd[seg, 2], out)
+        v_new, dist, frac = vehicle_step(v, dist, f, mass, dt)
+        t_new = t + dt * frac
+        w = x[L.X_WHEEL_SPEED_RAD_S]
+        vf = v_new if v_new > p[L.P_SLIP_MIN_SPEED_M_S] else p[L.P_SLIP_MIN_SPEED_M_S]
+        skid = (v_new - w * radius) / vf
+        if v_new > READ_SPEED_M_S:
+            if skid > peak:
+                peak = skid
+            if skid > LOCK_SKID:
+                if lock_start < 0.0:
+                    lock_start = t
+                lock_run += t_new - t
+                if lock_run >= LOCK_MIN_S - 1e-9 and not locked:
+                    locked = True
+                    lock_time = lock_start
+            else:
+                lock_run = 0.0
+                lock_start = -1.0
+        if out[0] > max_tb:
+            max_tb = out[0]
+        if x[L.X_CBD_TEMP_C] > max_temp:
+            max_temp = x[L.X_CBD_TEMP_C]
+        engaged = x[L.X_CBD_ENGAGED] > 0.5
+        if engaged_prev and not engaged:
+            dis_speed = v_new
+        engaged_prev = engaged
+        if steps < n_rows:
+            row = hist[steps]
+            row[0] = t_new
+            row[1] = v_new
+            row[2] = w
+            row[3] = skid
+            row[4] = f
+            row[5] = out[0]
+            row[6] = out[1]
+            row[7] = out[2]
+            row[8] = lever
+            row[9] = x[L.X_P1_PA] * 1e-5
+            row[10] = x[L.X_P2_PA] * 1e-5
+            row[11] = x[L.X_CBD_TEMP_C]
+            row[12] = x[L.X_CBD_ENGAGED]
+            row[13] = x[L.X_SHOES_SLIPPING]
+            row[14] = x[L.X_EABS_PHASE]
+            row[15] = dist
+        steps += 1
+        t = t_new
+        v = v_new
+        if frac < 1.0:
+            stopped = True
+            break
+    w = x[L.X_WHEEL_SPEED_RAD_S]
+    e_end = 0.5 * mass * v * v + 0.5 * inertia * w * w
+    lost = x[L.X_E_BRAKE1_J] + x[L.X_E_BRAKE2_J] + x[L.X_E_SHOES_J] + x[L.X_E_TYRE_SLIP_J] + x[L.X_E_ROLLING_J]
+    summary[0] = 1.0 if stopped else 0.0
+    summary[1] = t
+    summary[2] = dist
+    summary[3] = peak
+    summary[4] = 1.0 if locked else 0.0
+    summary[5] = lock_time
+    summary[6] = max_tb
+    summary[7] = max_temp
+    summary[8] = dis_speed
+    summary[9] = (e0 - e_end - lost) / e0 if e0 > 0.0 else 0.0
+    summary[10] = e0
+    summary[11] = e_end
+    summary[12] = x[L.X_E_BRAKE1_J]
+    summary[13] = x[L.X_E_BRAKE2_J]
+    summary[14] = x[L.X_E_SHOES_J]
+    summary[15] = x[L.X_E_TYRE_SLIP_J]
+    summary[16] = x[L.X_E_ROLLING_J]
+    summary[17] = steps
+    return steps
+
+
+@njit(cache=True, nogil=True, parallel=True)
+def run_batch(ps: np.ndarray, xs: np.ndarray, dt: np.ndarray, substeps: np.ndarray, v0: np.ndarray,
+              lever_t: np.ndarray, lever_n: np.ndarray, n_lever: np.ndarray, road_t: np.ndarray,
+              road_kd: np.ndarray, n_road: np.ndarray, max_time: np.ndarray, summaries: np.ndarray) -> None:
+    """Integrate many stops in compiled parallel loops (one row of each array per stop)."""
+    empty = np.zeros((0, N_HIST))
+    for i in prange(ps.shape[0]):
+        run_stop(ps[i], xs[i], dt[i], substeps[i], v0[i], lever_t[i], lever_n[i], n_lever[i], road_t[i],
+                 road_kd[i], n_road[i], max_time[i], empty, summaries[i])
