@@ -23,7 +23,7 @@ wheel:
 
 tyre:
   relaxation_length_m: 0.0        # 0 = quasi-static slip as in the paper; assumption when set: about 0.15 m for a 120/70-12 scooter tyre (Pacejka, Tire and Vehicle Dynamics, sec. 7.2: of the order of the contact-patch length to half the radius)
-  slip_min_speed_m_s: 0.1         # assumption: the skid ratio's denominator is floored here so eq. 17 stays finite at standstill; below 0.36 km/h, far under the 5 km/h where results are read
+  slip_min_speed_m_s: 0.5         # assumption: the skid ratio's denominator is floored here (1.8 km/h) so eq. 17 stays finite at standstill and the quasi-static tyre stays a bounded damper; far under the 5 km/h where skid is read
 
 road:
   surface: wet                    # dry | wet: paper sec. 2.5 presets (below); custom values override
@@ -62,7 +62,7 @@ cbd:
   lining_width_m: 0.018           # assumption: 18 mm lining width
   trailing_shoes: true            # assumption: trailing shoes (friction moment opposes application: no self-locking, torque linear in mu)
   spring_rate_n_m: 6000           # assumption: a clutch-shoe tension spring
-  spring_preload_m: 0.0180        # assumption, calibrated: prestretch dS0; sets the release speed (eq. 8), pinned by the K study (skid under 30 % at K = 4.0, at or above at 4.5)
+  spring_preload_m: 0.0137        # assumption, calibrated: prestretch dS0; sets the release speed (eq. 8), pinned by the K study (skid under 30 % at K = 4.0, at or above at 4.5)
   spring_stretch_engaged_m: 0.0039 # assumption: extra stretch dS with the shoe at the drum (shoe-drum clearance at the spring arm)
   rs1_m: 0.028                    # assumption: arm of the first spring end about the pivot
   rs2_m: 0.022                    # assumption: arm of the second spring end about the pivot
@@ -95,6 +95,7 @@ test:
 sim:
   dt_s: 0.001                     # host step (the vehicle); 1 ms as the HIL loop
   rig_substeps: 4                 # rig steps per host step (the prototype's own finer rate)
+  stop_speed_m_s: 0.01            # assumption: the vehicle is at rest below 1 cm/s (the quasi-static tyre force vanishes with the speed under the skid floor)
   max_time_s: 60.0                # a stop that has not ended by then is reported as not stopped
 
 rig:

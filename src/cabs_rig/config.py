@@ -118,6 +118,7 @@ SPEC: dict[str, Key] = {
     "sim.dt_s": Key("float", 0.0, 0.1, lo_open=True),
     "sim.rig_substeps": Key("int", 1, 1000),
     "sim.max_time_s": _pos(3600.0),
+    "sim.stop_speed_m_s": _pos(1.0),
     "rig.spinup_accel_rad_s2": _pos(),
 }
 

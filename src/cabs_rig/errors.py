@@ -40,6 +40,23 @@ class BusOpenError(UsageError):
     """A CAN interface that cannot be opened (exit code 2)."""
 
 
+class CodecError(RigError, ValueError):
+    """A value or CAN frame the codec cannot encode or decode (exit code 2: bad input).
+
+    ``message`` is the CAN message name, ``signal`` the signal (if one), ``value`` the
+    offending value (if one).
+    """
+
+    exit_code = 2
+
+    def __init__(self, text: str, *, message: str | None = None, signal: str | None = None,
+                 value: object = None) -> None:
+        self.message = message
+        self.signal = signal
+        self.value = value
+        super().__init__(text)
+
+
 class CheckFailed(RigError):
     """A check the user asked for did not pass, such as a replay divergence (exit code 1)."""
 

@@ -81,7 +81,8 @@ def simulate(cfg: Config, history: bool = True) -> StopResult:
     hist = np.zeros((rows, N_HIST))
     summary = np.zeros(N_SUMMARY)
     n = run_stop(p, x, dt, int(cfg.get("sim.rig_substeps")), v0, prof.lever_t_s, prof.lever_n,
-                 len(prof.lever_t_s), prof.road_t_s, prof.road_kd, len(prof.road_t_s), max_time, hist, summary)
+                 len(prof.lever_t_s), prof.road_t_s, prof.road_kd, len(prof.road_t_s), max_time,
+                 cfg.get("sim.stop_speed_m_s"), hist, summary)
     hist_named = {name: hist[:n, i].copy() for i, name in enumerate(HIST_COLUMNS)} if history else {}
     return StopResult(hist_named, summarise(summary, cfg))
 
@@ -115,8 +116,9 @@ def simulate_batch(cfgs: list[Config]) -> list[dict[str, Any]]:
     dt = np.array([c.get("sim.dt_s") for c in cfgs])
     sub = np.array([int(c.get("sim.rig_substeps")) for c in cfgs], dtype=np.int64)
     mt = np.array([c.get("sim.max_time_s") for c in cfgs])
+    vs = np.array([c.get("sim.stop_speed_m_s") for c in cfgs])
     out = np.zeros((n, N_SUMMARY))
-    run_batch(ps, xs, dt, sub, v0, lt, ln, n_lever, rt, rk, n_road, mt, out)
+    run_batch(ps, xs, dt, sub, v0, lt, ln, n_lever, rt, rk, n_road, mt, vs, out)
     return [summarise(out[j], c) for j, c in enumerate(cfgs)]
 
 

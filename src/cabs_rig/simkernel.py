@@ -66,7 +66,7 @@ def profile_value(t: float, times: np.ndarray, values: np.ndarray, n: int) -> fl
 @njit(cache=True, nogil=True)
 def run_stop(p: np.ndarray, x: np.ndarray, dt: float, substeps: int, v0: float, lever_t: np.ndarray,
              lever_n: np.ndarray, n_lever: int, road_t: np.ndarray, road_kd: np.ndarray, n_road: int,
-             max_time: float, hist: np.ndarray, summary: np.ndarray) -> int:
+             max_time: float, stop_speed: float, hist: np.ndarray, summary: np.ndarray) -> int:
     """Integrate one stop from ``v0`` (m/s) with rig state ``x``; fill ``summary`` and, when it
     has rows, ``hist``. Returns the number of host steps taken."""
     mass = p[L.P_VEHICLE_MASS_KG]
@@ -98,7 +98,7 @@ def run_stop(p: np.ndarray, x: np.ndarray, dt: float, substeps: int, v0: float, 
             seg += 1
         f = rig_cycle(x, p, dt, substeps, MODE_RUN, lever, v, road_kd[seg, 0], road_kd[seg, 1],
                       road_kd[seg, 2], out)
-        v_new, dist, frac = vehicle_step(v, dist, f, mass, dt)
+        v_new, dist, frac = vehicle_step(v, dist, f, mass, dt, stop_speed)
         t_new = t + dt * frac
         w = x[L.X_WHEEL_SPEED_RAD_S]
         vf = v_new if v_new > p[L.P_SLIP_MIN_SPEED_M_S] else p[L.P_SLIP_MIN_SPEED_M_S]
@@ -145,7 +145,7 @@ def run_stop(p: np.ndarray, x: np.ndarray, dt: float, substeps: int, v0: float, 
         steps += 1
         t = t_new
         v = v_new
-        if frac < 1.0:
+        if v_new <= 0.0:
             stopped = True
             break
     w = x[L.X_WHEEL_SPEED_RAD_S]
@@ -175,9 +175,10 @@ def run_stop(p: np.ndarray, x: np.ndarray, dt: float, substeps: int, v0: float, 
 @njit(cache=True, nogil=True, parallel=True)
 def run_batch(ps: np.ndarray, xs: np.ndarray, dt: np.ndarray, substeps: np.ndarray, v0: np.ndarray,
               lever_t: np.ndarray, lever_n: np.ndarray, n_lever: np.ndarray, road_t: np.ndarray,
-              road_kd: np.ndarray, n_road: np.ndarray, max_time: np.ndarray, summaries: np.ndarray) -> None:
+              road_kd: np.ndarray, n_road: np.ndarray, max_time: np.ndarray, stop_speed: np.ndarray,
+              summaries: np.ndarray) -> None:
     """Integrate many stops in compiled parallel loops (one row of each array per stop)."""
     empty = np.zeros((0, N_HIST))
     for i in prange(ps.shape[0]):
         run_stop(ps[i], xs[i], dt[i], substeps[i], v0[i], lever_t[i], lever_n[i], n_lever[i], road_t[i],
-                 road_kd[i], n_road[i], max_time[i], empty, summaries[i])
+                 road_kd[i], n_road[i], max_time[i], stop_speed[i], empty, summaries[i])

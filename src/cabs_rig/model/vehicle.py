@@ -18,17 +18,22 @@ def flywheel_mass_kg(flywheel_inertia_kg_m2: float, flywheel_radius_m: float) ->
 
 @njit
 def vehicle_step(speed_m_s: float, distance_m: float, tyre_force_n: float, mass_kg: float,
-                 dt: float) -> tuple[float, float, float]:
+                 dt: float, stop_speed_m_s: float) -> tuple[float, float, float]:
     """Advance the vehicle by ``dt`` under the mean tyre force over the step.
 
-    Returns ``(speed_m_s, distance_m, fraction)``: ``fraction < 1`` when the vehicle comes to
-    rest within the step (the speed is then exactly 0 and ``fraction`` the part of the
-    step it took); a vehicle at rest stays at rest.
+    Returns ``(speed_m_s, distance_m, fraction)``. The vehicle is at rest once its speed
+    falls to ``stop_speed_m_s`` (the quasi-static tyre's force vanishes with the speed, so
+    the last millimetres per second would take forever): the speed is then exactly 0 and
+    ``fraction < 1`` is the part of the step it took. A vehicle at rest stays at rest.
     """
     if speed_m_s <= 0.0:
         return 0.0, distance_m, 0.0
     new = speed_m_s - tyre_force_n * dt / mass_kg
-    if new > 0.0:
+    if new > stop_speed_m_s:
         return new, distance_m + 0.5 * (speed_m_s + new) * dt, 1.0
-    frac = speed_m_s / (speed_m_s - new)
-    return 0.0, distance_m + 0.5 * speed_m_s * frac * dt, frac
+    if speed_m_s <= stop_speed_m_s:
+        return 0.0, distance_m, 0.0
+    frac = (speed_m_s - stop_speed_m_s) / (speed_m_s - new)
+    if frac > 1.0:
+        frac = 1.0
+    return 0.0, distance_m + 0.5 * (speed_m_s + stop_speed_m_s) * frac * dt, frac

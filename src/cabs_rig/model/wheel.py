@@ -66,6 +66,8 @@ def wheel_step(w: float, kappa: float, dt: float, vehicle_speed_m_s: float, radi
         # (I - dt J) d = dt f
         m11 = 1.0 - dt * j11
         m12 = -dt * j12
+        if j21 < 0.0:
+            j21 = 0.0  # past the peak: keep the destabilising slope explicit (see below)
         m21 = -dt * j21
         det = m11 - m12 * m21  # m22 = 1
         dk = dt * (f1 - m12 * f2) / det
@@ -74,7 +76,10 @@ def wheel_step(w: float, kappa: float, dt: float, vehicle_speed_m_s: float, radi
         kappa_new = kappa + dk
     else:
         dfdw = -normal_load_n * dmu * radius_m / vf
-        dw = dt * (f * radius_m - resisting) / (inertia_kg_m2 - dt * radius_m * dfdw)
+        # Implicit only in the stabilising part of the slope: past the friction peak the
+        # tyre is destabilising (dF/dw > 0) and an implicit factor could change sign.
+        stiff = dfdw if dfdw < 0.0 else 0.0
+        dw = dt * (f * radius_m - resisting) / (inertia_kg_m2 - dt * radius_m * stiff)
         f_lin = f + dfdw * dw
         kappa_new = kappa
     w_new = w + dw
