@@ -172,8 +172,10 @@ def _check_value(key: str, value: Any, source: str) -> Any:
         raise ConfigError(f"expected a finite number, got {value!r}", key=key, source=source)
     below = value <= spec.lo if spec.lo_open else value < spec.lo
     if below or value > spec.hi:
-        lo = f"> {spec.lo:g}" if spec.lo_open else f">= {spec.lo:g}"
-        raise ConfigError(f"value {value:g} is not physically possible (must be {lo} and <= {spec.hi:g})",
+        bounds = [f"> {spec.lo:g}" if spec.lo_open else f">= {spec.lo:g}"] if spec.lo > -INF else []
+        if spec.hi < INF:
+            bounds.append(f"<= {spec.hi:g}")
+        raise ConfigError(f"value {value:g} is not physically possible (must be {' and '.join(bounds)})",
                           key=key, source=source)
     return value
 
@@ -188,7 +190,7 @@ def _check_preset(name: str, entry: Any, source: str) -> dict[str, float]:
         try:
             out[k] = _check_value(spec_key, entry[k], source)
         except ConfigError as err:
-            raise ConfigError(str(err).split(" (key")[0], key=f"{key}.{k}", source=source) from err
+            raise ConfigError(err.reason, key=f"{key}.{k}", source=source) from err
         if out[k] is None:
             raise ConfigError("missing value", key=f"{key}.{k}", source=source)
     _check_road_triple(out, key, source)
@@ -371,4 +373,4 @@ def apply_sets(cfg: Config, sets: list[str] | tuple[str, ...]) -> Config:
         if key not in SPEC:
             raise ConfigError("unknown key", key=key, source="--set")
         set_key(tree, key, value)
-    return validate(tree, f"{cfg.source} with --set")
+    return validate(tree, f"{cfg.source} + --set")

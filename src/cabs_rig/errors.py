@@ -28,12 +28,9 @@ class ConfigError(UsageError):
     def __init__(self, message: str, *, key: str | None = None, source: str | None = None) -> None:
         self.key = key
         self.source = source
-        where = []
-        if key:
-            where.append(f"key '{key}'")
-        if source:
-            where.append(f"in {source}")
-        super().__init__(f"{message} ({', '.join(where)})" if where else message)
+        self.reason = message
+        prefix = "".join(f"{part}: " for part in (source, key) if part)
+        super().__init__(prefix + message)
 
 
 class BusOpenError(UsageError):

@@ -55,6 +55,7 @@ def summarise(raw: np.ndarray, cfg: Config) -> dict[str, Any]:
         "cbd_disengage_speed_kmh": (dis / KMH if is_cabs and not math.isnan(dis) else None),
         "energy_balance_error": s["energy_balance_error"],
         "normal_load_n": normal_load_n(cfg),
+        "wheel_radius_m": cfg.get("wheel.radius_m"),
         "initial_speed_kmh": cfg.get("test.initial_speed_kmh"),
         "lever_force_n": cfg.get("test.lever_force_n"),
         "energy_j": {

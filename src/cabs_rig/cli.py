@@ -1,0 +1,255 @@
+"""The ``cabs-rig`` command line.
+
+Every command shares one error policy: a :class:`~cabs_rig.errors.RigError` prints
+``error: <message>`` on one line and exits with its code (README, "Exit codes"); anything
+else is an internal error (exit 9). ``--debug`` shows the traceback instead.
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import json
+import math
+import sys
+from pathlib import Path
+from typing import Any, Sequence
+
+import yaml
+
+from . import __version__
+from .errors import RigError, UsageError
+
+EXIT_OK = 0
+EXIT_INTERNAL = 9
+EXIT_SIGINT = 130
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse that raises :class:`UsageError` (one line, exit 2) instead of printing usage."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        raise UsageError(f"{self.prog}: {message}")
+
+
+def _add_config_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--config", metavar="FILE", help="rig config (YAML); default: the packaged paper.yaml")
+    p.add_argument("--set", dest="sets", metavar="KEY=VALUE", action="extend", nargs="+", default=[],
+                   help="override a config key, e.g. --set system=original road.surface=dry")
+
+
+def _load_config(args: argparse.Namespace):
+    from . import config
+
+    return config.load(args.config, args.sets)
+
+
+def _print_json(obj: Any) -> None:
+    sys.stdout.write(json.dumps(obj, indent=2, allow_nan=False) + "\n")
+
+
+def _human_summary(s: dict[str, Any]) -> str:
+    def f(v: Any, fmt: str = "{:.3f}") -> str:
+        return "-" if v is None else (fmt.format(v) if isinstance(v, float) else str(v))
+
+    return "\n".join([
+        f"system {s['system']}, road {s['road']}, {s['initial_speed_kmh']:g} km/h, lever {s['lever_force_n']:g} N",
+        f"  stop time          {f(s['stop_time_s'])} s",
+        f"  stop distance      {f(s['stop_distance_m'], '{:.2f}')} m",
+        f"  mean deceleration  {f(s['mean_decel_m_s2'])} m/s^2",
+        f"  peak skid ratio    {f(s['peak_skid_ratio'])}",
+        f"  wheel locked       {s['wheel_locked']}" + (f" at {s['lock_time_s']:.3f} s" if s["lock_time_s"] is not None else ""),
+        f"  max brake torque   {f(s['max_brake_torque_nm'], '{:.1f}')} N m",
+        f"  max CBD temp       {f(s['max_cbd_temp_c'], '{:.1f}')} C",
+        f"  CBD lift-off       {f(s['cbd_disengage_speed_kmh'], '{:.1f}')} km/h",
+        f"  energy balance     {100 * s['energy_balance_error']:.4f} % error",
+    ])
+
+
+def cmd_sim(args: argparse.Namespace) -> int:
+    from .report import plot_history, write_history_csv
+    from .sim import simulate
+
+    cfg = _load_config(args)
+    res = simulate(cfg, history=bool(args.csv or args.plot))
+    if args.csv:
+        write_history_csv(args.csv, res.history)
+    if args.plot:
+        s = res.summary
+        plot_history(args.plot, res.history, f"{s['system']} on {s['road']}, {s['initial_speed_kmh']:g} km/h, "
+                     f"{s['lever_force_n']:g} N", cfg.get("wheel.radius_m"))
+    if args.json:
+        _print_json(res.summary)
+    else:
+        print(_human_summary(res.summary))
+    return EXIT_OK
+
+
+def parse_param(text: str) -> tuple[str, list[Any]]:
+    """``KEY=V1,V2,...`` or ``KEY=START:STOP:STEP`` (STOP included) -> ``(key, values)``."""
+    from .config import SPEC
+
+    key, sep, rhs = text.partition("=")
+    key = key.strip()
+    if not sep or not rhs.strip():
+        raise UsageError(f"--param expects KEY=V1,V2,... or KEY=START:STOP:STEP, got {text!r}")
+    if key not in SPEC:
+        raise UsageError(f"--param: unknown key {key!r}")
+    if ":" in rhs:
+        parts = rhs.split(":")
+        if len(parts) != 3:
+            raise UsageError(f"--param {key}: a range is START:STOP:STEP, got {rhs!r}")
+        try:
+            start, stop, step = (float(x) for x in parts)
+        except ValueError as err:
+            raise UsageError(f"--param {key}: range bounds must be numbers, got {rhs!r}") from err
+        if not (step > 0 and math.isfinite(start) and math.isfinite(stop)) or stop < start:
+            raise UsageError(f"--param {key}: need STEP > 0 and STOP >= START, got {rhs!r}")
+        n = int(math.floor((stop - start) / step + 1e-9)) + 1
+        return key, [round(start + i * step, 12) for i in range(n)]
+    values = []
+    for item in rhs.split(","):
+        try:
+            values.append(yaml.safe_load(item))
+        except yaml.YAMLError as err:
+            raise UsageError(f"--param {key}: cannot parse {item!r}") from err
+    return key, values
+
+
+def _value_text(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if v is None:
+        return "null"
+    return str(v)
+
+
+def cmd_sweep(args: argparse.Namespace) -> int:
+    from . import config as config_mod
+    from .report import Progress, chunks, plot_sweep, write_summaries_csv
+    from .sim import simulate_batch
+
+    if not args.param:
+        raise UsageError("sweep: give at least one --param KEY=V1,V2,... or KEY=START:STOP:STEP")
+    base = _load_config(args)
+    grid = [parse_param(p) for p in args.param]
+    keys = [k for k, _ in grid]
+    if len(set(keys)) != len(keys):
+        raise UsageError("sweep: a key is swept twice")
+    combos = list(itertools.product(*(vals for _, vals in grid)))
+    cfgs = [config_mod.apply_sets(base, [f"{k}={_value_text(v)}" for k, v in zip(keys, combo)]) for combo in combos]
+    bar = Progress(len(cfgs), "sweep")
+    rows: list[dict[str, Any]] = []
+    try:
+        for part in chunks(cfgs, 64):
+            rows.extend(simulate_batch(list(part)))
+            bar.update(len(part))
+    finally:
+        bar.close()
+    for row, combo, cfg in zip(rows, combos, cfgs):
+        for k in keys:
+            row[k] = cfg.get(k)
+    if args.csv:
+        write_summaries_csv(args.csv, rows)
+    if args.plot:
+        plot_sweep(args.plot, rows, keys)
+    if args.json:
+        _print_json(rows)
+    else:
+        cols = keys + ["stop_distance_m", "peak_skid_ratio", "wheel_locked", "max_brake_torque_nm"]
+        print("  ".join(f"{c:>18s}" for c in cols))
+        for r in rows:
+            print("  ".join(f"{_fmt(r[c]):>18s}" for c in cols))
+    return EXIT_OK
+
+
+def _fmt(v: Any) -> str:
+    if isinstance(v, float):
+        return f"{v:.4g}"
+    return "-" if v is None else str(v)
+
+
+def cmd_paper(args: argparse.Namespace) -> int:
+    from .figures import write_figures
+    from .findings import evaluate, findings_markdown, run_studies
+
+    base = _load_config(args)
+    out = Path(args.out)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise UsageError(f"cannot create {out}: {err.strerror or err}") from err
+    print("running the paper's studies ...", file=sys.stderr)
+    st = run_studies(base)
+    figs = write_figures(st, out)
+    found = evaluate(st, base.get("test.rise_time_s"))
+    md = findings_markdown(found, figs, base)
+    try:
+        (out / "findings.md").write_text(md)
+    except OSError as err:
+        raise UsageError(f"cannot write {out / 'findings.md'}: {err.strerror or err}") from err
+    for f in found:
+        print(f"{'holds' if f.holds else 'FAILS'}  {f.key}: {f.measured}")
+    print(f"wrote {len(figs)} figures and findings.md to {out}")
+    return EXIT_OK
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="cabs-rig", description="Brake dynamometer software for the centrifugal ABS (C-ABS).")
+    parser.add_argument("--version", action="version", version=f"cabs-rig {__version__}")
+    parser.add_argument("--debug", action="store_true", help="show tracebacks")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+
+    p = sub.add_parser("sim", help="simulate one stop offline")
+    _add_config_args(p)
+    p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    p.add_argument("--csv", metavar="FILE", help="write the time history as CSV")
+    p.add_argument("--plot", metavar="FILE.png", help="plot the stop")
+    p.set_defaults(func=cmd_sim)
+
+    p = sub.add_parser("sweep", help="simulate a grid of stops (vectorised)")
+    _add_config_args(p)
+    p.add_argument("--param", action="append", default=[], metavar="KEY=V1,V2,...|KEY=START:STOP:STEP",
+                   help="a swept key; several make a grid (STOP included)")
+    p.add_argument("--json", action="store_true", help="print a list of summaries")
+    p.add_argument("--csv", metavar="FILE", help="write one row per stop")
+    p.add_argument("--plot", metavar="FILE.png", help="plot outcomes against the first swept key")
+    p.set_defaults(func=cmd_sweep)
+
+    p = sub.add_parser("paper", help="reproduce the paper's figures 5-10 and check its findings")
+    _add_config_args(p)
+    p.add_argument("--out", required=True, metavar="DIR", help="folder for the PNGs and findings.md")
+    p.set_defaults(func=cmd_paper)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    argv = list(sys.argv[1:] if argv is None else argv)
+    debug = "--debug" in argv
+    try:
+        args = parser.parse_args(argv)
+        if not getattr(args, "command", None):
+            parser.print_help()
+            return 2
+        return int(args.func(args))
+    except RigError as err:
+        if debug:
+            raise
+        print(f"error: {err}", file=sys.stderr)
+        return err.exit_code
+    except KeyboardInterrupt:
+        print("error: interrupted", file=sys.stderr)
+        return EXIT_SIGINT
+    except SystemExit as err:  # argparse --help / --version
+        return int(err.code or 0)
+    except Exception as err:  # noqa: BLE001 - the CLI owns the exit code of every failure
+        if debug:
+            raise
+        print(f"error: internal error: {type(err).__name__}: {err} (run with --debug for the traceback)",
+              file=sys.stderr)
+        return EXIT_INTERNAL
+
+
+if __name__ == "__main__":
+    sys.exit(main())
