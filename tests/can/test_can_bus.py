@@ -1,0 +1,133 @@
+"""Opening buses from options, python-can config only when asked, filters, frames."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import can
+import pytest
+
+from cabs_rig.can import load_codec
+from cabs_rig.can.bus import (
+    DEFAULT_CHANNEL,
+    add_bus_arguments,
+    decode_message,
+    encode_message,
+    open_bus,
+    receive_filters,
+)
+from cabs_rig.errors import BusOpenError, UsageError
+
+CODEC = load_codec()
+MEASUREMENT = {"host_counter_applied": 2, "wheel_speed_rad_s": 50.0, "tyre_force_n": -400.0}
+
+
+def _args(*argv: str) -> argparse.Namespace:
+    parser = argparse.ArgumentParser()
+    add_bus_arguments(parser)
+    return parser.parse_args(list(argv))
+
+
+@pytest.fixture
+def no_python_can_config(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Hide this machine's python-can config files and CAN_* environment."""
+    monkeypatch.setattr(can.util, "CONFIG_FILES", [])
+    for var in ("CAN_INTERFACE", "CAN_CHANNEL", "CAN_BITRATE", "CAN_CONFIG"):
+        monkeypatch.delenv(var, raising=False)
+
+
+def test_arguments() -> None:
+    a = _args("-i", "pcan", "-c", "PCAN_USBBUS1", "-b", "500000", "--can-config")
+    assert (a.interface, a.channel, a.bitrate, a.can_config) == ("pcan", "PCAN_USBBUS1", 500000, True)
+    a = _args("--can-config", "rig.ini")
+    assert (a.interface, a.channel, a.bitrate, a.can_config) == (None, None, None, "rig.ini")
+
+
+def test_default_is_the_virtual_bus_and_frames_cross_it() -> None:
+    with open_bus(_args()) as rig, open_bus(_args()) as host:
+        assert isinstance(rig, can.interfaces.virtual.VirtualBus)
+        assert rig.channel_info.endswith(DEFAULT_CHANNEL)
+        rig.send(encode_message(CODEC, "RigMeasurement", MEASUREMENT, 4))
+        got = host.recv(timeout=1.0)
+        assert got is not None and got.arbitration_id == 0x110
+        decoded = decode_message(CODEC, got)
+        assert decoded is not None and decoded.valid and decoded.counter == 4
+        assert decoded.values == pytest.approx(MEASUREMENT)
+        assert rig.recv(timeout=0.01) is None  # virtual: own frames are not received by default
+
+
+def test_receive_filters_pass_only_our_ids() -> None:
+    host_rx = CODEC.frame_ids(CODEC.sent_by("Rig"))
+    with open_bus(channel="filters", receive_ids=host_rx) as host, open_bus(channel="filters") as other:
+        assert host.filters == receive_filters(host_rx)
+        other.send(can.Message(arbitration_id=0x080, data=b"\x00" * 8, is_extended_id=False))  # flood id
+        other.send(can.Message(arbitration_id=0x100, data=b"\x00" * 6, is_extended_id=False))  # HostCommand
+        other.send(can.Message(arbitration_id=0x110 | 0x1000, data=b"\x00" * 6, is_extended_id=True))
+        other.send(encode_message(CODEC, "RigMeasurement", MEASUREMENT, 0))
+        got = host.recv(timeout=1.0)
+        assert got is not None and got.arbitration_id == 0x110 and not got.is_extended_id
+        assert host.recv(timeout=0.01) is None
+
+
+def test_decode_message_ignores_frames_that_are_not_ours() -> None:
+    assert decode_message(CODEC, can.Message(arbitration_id=0x080, data=b"", is_extended_id=False)) is None
+    assert decode_message(CODEC, can.Message(arbitration_id=0x110, data=bytes(6), is_extended_id=True)) is None
+
+
+@pytest.mark.usefixtures("no_python_can_config")
+def test_a_bad_interface_name_is_a_one_line_bus_open_error() -> None:
+    with pytest.raises(BusOpenError, match="unknown interface") as info:
+        open_bus(_args("-i", "no-such-interface"))
+    assert "\n" not in str(info.value)
+    assert isinstance(info.value, UsageError) and info.value.exit_code == 2
+
+
+@pytest.mark.usefixtures("no_python_can_config")
+def test_an_interface_that_cannot_open_is_a_bus_open_error() -> None:
+    with pytest.raises(BusOpenError, match="cannot open CAN interface 'socketcan' channel 'nosuchcan0'") as info:
+        open_bus(interface="socketcan", channel="nosuchcan0")
+    assert "\n" not in str(info.value)
+
+
+def test_environment_is_not_read_unless_asked(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(can.util, "CONFIG_FILES", [])
+    monkeypatch.setenv("CAN_INTERFACE", "no-such-interface")
+    monkeypatch.setenv("CAN_CHANNEL", "from-env")
+    with open_bus(_args()) as bus:
+        assert bus.channel_info.endswith(DEFAULT_CHANNEL)
+    with pytest.raises(BusOpenError, match="unknown interface"):
+        open_bus(_args("--can-config"))
+    monkeypatch.setenv("CAN_INTERFACE", "virtual")
+    with open_bus(_args("--can-config")) as bus:
+        assert bus.channel_info.endswith("from-env")
+
+
+@pytest.mark.usefixtures("no_python_can_config")
+def test_config_file_when_asked_and_options_take_precedence(tmp_path: Path) -> None:
+    path = tmp_path / "can.ini"
+    path.write_text("[default]\ninterface = virtual\nchannel = from-file\n")
+    with open_bus(_args("--can-config", str(path))) as bus:
+        assert bus.channel_info.endswith("from-file")
+    with open_bus(_args("--can-config", str(path), "-c", "from-cli")) as bus:
+        assert bus.channel_info.endswith("from-cli")
+    with pytest.raises(BusOpenError, match="does not exist"):
+        open_bus(_args("--can-config", str(tmp_path / "missing.ini")))
+    with pytest.raises(BusOpenError, match="give -i/--interface"):
+        open_bus(_args("--can-config"))
+
+
+@pytest.mark.vcan
+def test_socketcan_vcan0_round_trip() -> None:
+    """Needs ``ip link add dev vcan0 type vcan && ip link set up vcan0``."""
+    try:
+        rig = open_bus(interface="socketcan", channel="vcan0")
+    except BusOpenError as err:
+        pytest.skip(str(err))
+    with rig, open_bus(interface="socketcan", channel="vcan0",
+                       receive_ids=CODEC.frame_ids(CODEC.sent_by("Rig"))) as host:
+        rig.send(encode_message(CODEC, "RigMeasurement", MEASUREMENT, 1))
+        got = host.recv(timeout=1.0)
+        assert got is not None
+        decoded = decode_message(CODEC, got)
+        assert decoded is not None and decoded.valid
