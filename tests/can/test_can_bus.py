@@ -20,7 +20,8 @@ from cabs_rig.can.bus import (
 from cabs_rig.errors import BusOpenError, UsageError
 
 CODEC = load_codec()
-MEASUREMENT = {"host_counter_applied": 2, "wheel_speed_rad_s": 50.0, "tyre_force_n": -400.0}
+MEASUREMENT = {"host_counter_applied": 2, "wheel_speed_rad_s": 50.0, "tyre_force_n": -400.0,
+               "pressure1_bar": 60.5, "pressure2_bar": 60.0}
 
 
 def _args(*argv: str) -> argparse.Namespace:
@@ -63,7 +64,8 @@ def test_receive_filters_pass_only_our_ids() -> None:
         assert host.filters == receive_filters(host_rx)
         other.send(can.Message(arbitration_id=0x080, data=b"\x00" * 8, is_extended_id=False))  # flood id
         other.send(can.Message(arbitration_id=0x100, data=b"\x00" * 6, is_extended_id=False))  # HostCommand
-        other.send(can.Message(arbitration_id=0x110 | 0x1000, data=b"\x00" * 6, is_extended_id=True))
+        other.send(can.Message(arbitration_id=0x111, data=b"\x00" * 6, is_extended_id=False))  # retired id
+        other.send(can.Message(arbitration_id=0x110 | 0x1000, data=b"\x00" * 8, is_extended_id=True))
         other.send(encode_message(CODEC, "RigMeasurement", MEASUREMENT, 0))
         got = host.recv(timeout=1.0)
         assert got is not None and got.arbitration_id == 0x110 and not got.is_extended_id
@@ -72,7 +74,8 @@ def test_receive_filters_pass_only_our_ids() -> None:
 
 def test_decode_message_ignores_frames_that_are_not_ours() -> None:
     assert decode_message(CODEC, can.Message(arbitration_id=0x080, data=b"", is_extended_id=False)) is None
-    assert decode_message(CODEC, can.Message(arbitration_id=0x110, data=bytes(6), is_extended_id=True)) is None
+    assert decode_message(CODEC, can.Message(arbitration_id=0x110, data=bytes(8), is_extended_id=True)) is None
+    assert decode_message(CODEC, can.Message(arbitration_id=0x111, data=bytes(6), is_extended_id=False)) is None
 
 
 @pytest.mark.usefixtures("no_python_can_config")

@@ -35,13 +35,12 @@ KNOWN_FRAMES = [
     # HostCommand, counter 3: run; 460 N -> 23000 = 0x59D8; 16.667 m/s -> 16667 = 0x411B
     ("HostCommand", 3, {"mode": 2, "lever_force_cmd_n": 460.0, "vehicle_speed_m_s": 16.667},
      "83 23 D8 59 1B 41"),
-    # RigMeasurement, counter 7: applied 3; 68.5 rad/s -> 13700 = 0x3584;
-    # -850 N -> -8500 + 32768 = 24268 = 0x5ECC
-    ("RigMeasurement", 7, {"host_counter_applied": 3, "wheel_speed_rad_s": 68.5, "tyre_force_n": -850.0},
-     "1E 37 84 35 CC 5E"),
-    # RigPressure, counter 0: applied 14; 113 bar -> 22600 = 0x5848; 0 bar
-    ("RigPressure", 0, {"host_counter_applied": 14, "pressure1_bar": 113.0, "pressure2_bar": 0.0},
-     "90 E0 48 58 00 00"),
+    # RigMeasurement, counter 7: applied 3; 68.5 rad/s -> 3425 at bit 16; -850 N -> -1700 + 8192
+    # = 6492 at bit 30; 113 bar -> 226 at bit 44; 47.5 bar -> 95 at bit 54:
+    # 7 << 8 | 3 << 12 | 3425 << 16 | 6492 << 30 | 226 << 44 | 95 << 54 = 0x17CE26570D613700
+    ("RigMeasurement", 7, {"host_counter_applied": 3, "wheel_speed_rad_s": 68.5, "tyre_force_n": -850.0,
+                           "pressure1_bar": 113.0, "pressure2_bar": 47.5},
+     "B8 37 61 0D 57 26 CE 17"),
     # RigStatus, counter 14: fault; 12.34 N -> 617 = 0x0269; 25 C -> 125/0.05 = 2500 = 0x09C4;
     # command timeout | emergency stop = 0x0081
     ("RigStatus", 14, {"rig_state": 4, "lever_force_n": 12.34, "cbd_temp_c": 25.0, "fault_bits": 0x81},
@@ -171,10 +170,17 @@ def test_out_of_range_is_refused_unless_asked_for_then_reported(name: str) -> No
 
 def test_values_beyond_the_raw_headroom_are_refused() -> None:
     m = CODEC.message("RigMeasurement")
-    values = {"host_counter_applied": 0, "wheel_speed_rad_s": 0.0, "tyre_force_n": 0.0}
-    for n, v in [("wheel_speed_rad_s", 327.675), ("tyre_force_n", -3277.0), ("tyre_force_n", 3276.7)]:
-        with pytest.raises(CodecError, match="raw range"):
-            m.encode(dict(values, **{n: v}), 0, allow_out_of_range=True)
+    values = {"host_counter_applied": 0, "wheel_speed_rad_s": 0.0, "tyre_force_n": 0.0,
+              "pressure1_bar": 0.0, "pressure2_bar": 0.0}
+    for n, last in [("wheel_speed_rad_s", 327.64), ("tyre_force_n", 4095.0), ("pressure1_bar", 511.0),
+                    ("pressure2_bar", 511.0)]:
+        sp = m.signal(n)
+        assert sp.phys_max == last
+        m.encode(dict(values, **{n: last}), 0, allow_out_of_range=True)  # the last raw value fits
+        for v in (last + sp.scale, sp.phys_min - sp.scale):
+            with pytest.raises(CodecError, match="raw range"):
+                m.encode(dict(values, **{n: v}), 0, allow_out_of_range=True)
+    assert m.signal("tyre_force_n").phys_min == -4096.0
     for bad in (math.nan, math.inf, -math.inf):
         with pytest.raises(CodecError, match="outside"):
             m.encode(dict(values, wheel_speed_rad_s=bad), 0, allow_out_of_range=True)
@@ -262,8 +268,8 @@ def test_unreadable_or_unparsable_dbc_is_a_usage_error(tmp_path: Path) -> None:
 
 
 @pytest.mark.parametrize(("change", "complaint"), [
-    (("SG_ tyre_force_n : 32|16@1+", "SG_ tyre_force_n : 32|16@1-"), "little-endian unsigned"),
-    (("SG_ tyre_force_n : 32|16@1+", "SG_ tyre_force_n : 39|16@0+"), "little-endian unsigned"),
+    (("SG_ tyre_force_n : 30|14@1+", "SG_ tyre_force_n : 30|14@1-"), "little-endian unsigned"),
+    (("SG_ tyre_force_n : 30|14@1+", "SG_ tyre_force_n : 39|8@0+"), "little-endian unsigned"),
     (("SG_ crc : 0|8@1+ (1,0) [0|255] \"\" Host\n SG_ counter : 8|4@1+ (1,0) [0|14] \"\" Host\n SG_ host",
       "SG_ crc : 0|8@1+ (1,0) [0|255] \"\" Host\n SG_ counter : 8|4@1+ (1,0) [0|14] \"\" Host\n SG_ hostx : 10|6@1+ (1,0) [0|1] \"\" Host\n SG_ host"),
      "overlap"),

@@ -25,31 +25,46 @@ def test_cantools_parses_the_source_strictly() -> None:
 
 def test_ids_priorities_and_data_ids() -> None:
     ids = {m.name: m.frame_id for m in CODEC.messages.values()}
-    assert ids == {"HostCommand": 0x100, "RigMeasurement": 0x110, "RigPressure": 0x111,
-                   "RigStatus": 0x120, "RoadCommand": 0x130, "RigInfo": 0x140}
+    assert ids == {"HostCommand": 0x100, "RigMeasurement": 0x110, "RigStatus": 0x120,
+                   "RoadCommand": 0x130, "RigInfo": 0x140}
     assert min(ids.values()) == ids["HostCommand"]
     assert min(ids.values()) > 0x0FF  # 0x001..0x0FF left for an injected higher-priority flood
-    data_ids = [m.data_id for m in CODEC.messages.values()]
-    assert len(set(data_ids)) == len(data_ids) and all(0 < d <= 0xFFFF for d in data_ids)
+    data_ids = {m.name: m.data_id for m in CODEC.messages.values()}
+    assert data_ids == {"HostCommand": 51713, "RigMeasurement": 51714, "RigStatus": 51716,
+                        "RoadCommand": 51717, "RigInfo": 51718}  # 51715 retired with RigPressure
 
 
 def test_senders_cycle_times_and_timeouts() -> None:
     cycles = {m.name: m.cycle_time_ms for m in CODEC.messages.values()}
-    assert cycles == {"HostCommand": 1, "RigMeasurement": 1, "RigPressure": 1, "RigStatus": 10,
+    assert cycles == {"HostCommand": 1, "RigMeasurement": 1, "RigStatus": 10,
                       "RoadCommand": 100, "RigInfo": 1000}
     assert CODEC.message("RoadCommand").rx_timeout_ms == 300
     assert sorted(CODEC.sent_by("Host")) == ["HostCommand", "RoadCommand"]
-    assert sorted(CODEC.sent_by("Rig")) == ["RigInfo", "RigMeasurement", "RigPressure", "RigStatus"]
+    assert sorted(CODEC.sent_by("Rig")) == ["RigInfo", "RigMeasurement", "RigStatus"]
+
+
+def test_rig_measurement_carries_the_whole_reply_in_one_frame() -> None:
+    """The interface contract: wheel speed, pressures 1 and 2, tyre force and the applied
+    HostCommand counter, with E2E counter and CRC, in one 1 ms frame; 52 payload bits."""
+    m = CODEC.message("RigMeasurement")
+    assert (m.frame_id, m.length, m.cycle_time_ms) == (0x110, 8, 1)
+    layout = {n: (sp.start, sp.length) for n, sp in m.signals.items()}
+    assert layout == {"host_counter_applied": (12, 4), "wheel_speed_rad_s": (16, 14),
+                      "tyre_force_n": (30, 14), "pressure1_bar": (44, 10), "pressure2_bar": (54, 10)}
+    assert sum(n for _, n in layout.values()) == 64 - 8 - 4
+    assert m.signal("host_counter_applied").raw_na == 15  # no HostCommand applied yet
 
 
 # (message, signal, physical range to carry, finest resolution the model needs)
 REQUIREMENTS = [
     ("HostCommand", "lever_force_cmd_n", (0, 1000), 0.1),
     ("HostCommand", "vehicle_speed_m_s", (0, 40), 0.001),
-    ("RigMeasurement", "wheel_speed_rad_s", (0, 200), 0.01),
-    ("RigMeasurement", "tyre_force_n", (-3000, 3000), 0.5),
-    ("RigPressure", "pressure1_bar", (0, 250), 0.05),
-    ("RigPressure", "pressure2_bar", (0, 250), 0.05),
+    # 0.02 rad/s: 3e-4 skid at 60 km/h, 0.0035 at 5 km/h (R = 0.2435 m)
+    ("RigMeasurement", "wheel_speed_rad_s", (0, 200), 0.02),
+    ("RigMeasurement", "tyre_force_n", (-3000, 3000), 0.5),  # 0.06 % of the ~900 N normal load
+    # 0.2 % of the range, under a pressure transducer's accuracy; logged, not fed back
+    ("RigMeasurement", "pressure1_bar", (0, 250), 0.5),
+    ("RigMeasurement", "pressure2_bar", (0, 250), 0.5),
     ("RigStatus", "lever_force_n", (0, 1000), 0.1),
     ("RigStatus", "cbd_temp_c", (-40, 600), 0.1),
     ("RoadCommand", "peak_slip", (0, 1), 0.001),
@@ -100,7 +115,9 @@ def test_bus_load_with_worst_case_stuffing_is_at_most_half() -> None:
     load = bits_per_s / baudrate
     assert load <= 0.5
     assert bus_load(CODEC) == pytest.approx(load)
-    assert load == pytest.approx((3 * 115 * 1000 + 2 * 135 * 100 + 135) / 1e6)
+    # HostCommand (dlc 6) and RigMeasurement (dlc 8) every 1 ms, RigStatus and RoadCommand
+    # (on-change gap) every 10 ms, RigInfo every 1 s: 27.7 %
+    assert load == pytest.approx((115 * 1000 + 135 * 1000 + 2 * 135 * 100 + 135) / 1e6)
 
 
 def test_frame_bits_worst_case() -> None:

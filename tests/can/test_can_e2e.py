@@ -116,13 +116,14 @@ def test_every_burst_up_to_8_bits_is_detected(name: str, data_id: int, frame: by
                 assert _corruptions_detected(data_id, frame, flips), (name, flips)
 
 
-def test_data_id_masquerade_is_detected() -> None:
-    """A frame of one message read as another (same length) fails the CRC."""
+@pytest.mark.parametrize(("name", "data_id", "frame"), FRAMES, ids=[f[0] for f in FRAMES])
+def test_data_id_masquerade_is_detected(name: str, data_id: int, frame: bytes) -> None:
+    """A frame of one message read as any other of the same length fails the CRC."""
     codec = load_codec()
-    frame = codec.encode("RigMeasurement", {"host_counter_applied": 1, "wheel_speed_rad_s": 10.0,
-                                            "tyre_force_n": 0.0}, 0)
-    assert not codec.decode("RigPressure", frame).crc_ok
-    assert not codec.decode("HostCommand", frame).crc_ok
+    others = [m for m in codec.messages.values() if m.name != name and m.length == len(frame)]
+    assert others or name == "HostCommand"  # the only 6-byte message
+    for m in others:
+        assert not m.decode(frame).crc_ok, (name, m.name)
 
 
 def test_counter_sequence_wraps_at_14() -> None:
