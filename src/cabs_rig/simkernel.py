@@ -12,9 +12,10 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit, prange
+from numba import prange
 
 from .model import layout as L
+from .model._jit import njit, njit_parallel
 from .model.rig import MODE_RUN, rig_cycle
 from .model.vehicle import vehicle_step
 
@@ -45,7 +46,7 @@ LOCK_SKID = 0.99
 LOCK_MIN_S = 0.020
 
 
-@njit(cache=True, nogil=True)
+@njit
 def profile_value(t: float, times: np.ndarray, values: np.ndarray, n: int) -> float:
     """Piecewise-linear profile at ``t`` over its first ``n`` breakpoints (held outside them;
     two breakpoints at one time make a step)."""
@@ -63,7 +64,7 @@ def profile_value(t: float, times: np.ndarray, values: np.ndarray, n: int) -> fl
     return values[i] + (values[i + 1] - values[i]) * (t - t0) / (t1 - t0)
 
 
-@njit(cache=True, nogil=True)
+@njit
 def run_stop(p: np.ndarray, x: np.ndarray, dt: float, substeps: int, v0: float, lever_t: np.ndarray,
              lever_n: np.ndarray, n_lever: int, road_t: np.ndarray, road_kd: np.ndarray, n_road: int,
              max_time: float, stop_speed: float, hist: np.ndarray, summary: np.ndarray) -> int:
@@ -172,7 +173,7 @@ def run_stop(p: np.ndarray, x: np.ndarray, dt: float, substeps: int, v0: float, 
     return steps
 
 
-@njit(cache=True, nogil=True, parallel=True)
+@njit_parallel
 def run_batch(ps: np.ndarray, xs: np.ndarray, dt: np.ndarray, substeps: np.ndarray, v0: np.ndarray,
               lever_t: np.ndarray, lever_n: np.ndarray, n_lever: np.ndarray, road_t: np.ndarray,
               road_kd: np.ndarray, n_road: np.ndarray, max_time: np.ndarray, stop_speed: np.ndarray,

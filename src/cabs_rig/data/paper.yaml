@@ -93,10 +93,10 @@ test:
   lever_profile: []               # changes after the ramp, e.g. [{t_s: 2.0, lever_force_n: 0, ramp_s: 0.05}] (release) or a table of such points
 
 sim:
-  dt_s: 0.001                     # host step (the vehicle); 1 ms as the HIL loop
-  rig_substeps: 4                 # rig steps per host step (the prototype's own finer rate)
+  dt_s: 0.001                     # setting: host step (the vehicle), 1 ms as the HIL loop; convergence shown in tests/test_numerics.py
+  rig_substeps: 4                 # setting: rig steps per host step (the prototype's own finer rate, 0.25 ms)
   stop_speed_m_s: 0.01            # assumption: the vehicle is at rest below 1 cm/s (the quasi-static tyre force vanishes with the speed under the skid floor)
-  max_time_s: 60.0                # a stop that has not ended by then is reported as not stopped
+  max_time_s: 60.0                # setting: a stop that has not ended by then is reported as not stopped
 
 rig:
   spinup_accel_rad_s2: 40.0       # assumption: the road motor spins the wheel up at 40 rad/s^2 (60 km/h in 1.7 s)

@@ -167,7 +167,10 @@ def rig_substep(x: np.ndarray, p: np.ndarray, dt: float, mode: int, lever_force_
         x[X_KAPPA] = (vehicle_speed_m_s - w_new * r) / max(vehicle_speed_m_s, p[P_SLIP_MIN_SPEED_M_S])
 
     # Share the applied torque between brake 1 and the CBD path in proportion to capacity.
-    if brake > 0.0:
+    if system != SYSTEM_CABS:
+        t1_applied = applied
+        cbd_applied = 0.0
+    elif brake > 0.0:
         t1_applied = applied * t1 / brake
         cbd_applied = applied - t1_applied
     else:
