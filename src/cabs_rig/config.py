@@ -119,8 +119,26 @@ SPEC: dict[str, Key] = {
     "sim.rig_substeps": Key("int", 1, 1000),
     "sim.max_time_s": _pos(3600.0),
     "sim.stop_speed_m_s": _pos(1.0),
+    "readout.wheel_filter_tau_s": _nonneg(1.0),
     "rig.spinup_accel_rad_s2": _pos(),
+    "rig.rate_hz": Key("float", 10.0, 20000.0),
+    "rig.substeps": Key("int", 1, 1000),
+    "rig.host_timeout_s": _pos(10.0),
+    "rig.road_timeout_s": _pos(10.0),
+    "rig.measurement_delay_s": _nonneg(1.0),
+    "rig.noise_seed": Key("int", 0, 2**31 - 1),
+    "rig.noise.wheel_speed_rad_s": _nonneg(10.0),
+    "rig.noise.pressure_bar": _nonneg(50.0),
+    "rig.noise.tyre_force_n": _nonneg(500.0),
+    "rig.noise.lever_force_n": _nonneg(100.0),
+    "rig.noise.cbd_temp_c": _nonneg(50.0),
+    "rig.limits.max_wheel_speed_rad_s": _pos(),
+    "rig.limits.max_pressure_bar": _pos(),
+    "rig.limits.max_cbd_temp_c": _pos(),
 }
+
+#: Sections the rig's hardware side is built from: what ``RigInfo.config_hash`` covers.
+RIG_SECTIONS = ("system", "vehicle", "wheel", "tyre", "brakes", "cbd", "eabs", "rig")
 
 #: Keys that hold a mapping of names to road presets.
 PRESET_KEYS = ("peak_slip", "peak_mu", "locked_mu")
@@ -227,6 +245,16 @@ class Config:
     def hash(self) -> str:
         """SHA-256 of the resolved config (hex)."""
         return hashlib.sha256(self.canonical_json().encode()).hexdigest()
+
+    def rig_side(self) -> dict[str, Any]:
+        """The part of the config that the rig's hardware side is built from."""
+        return {k: self.data[k] for k in RIG_SECTIONS}
+
+    def rig_hash(self) -> int:
+        """16-bit hash of the rig side, as ``RigInfo.config_hash`` carries it."""
+        from .can.codec import short_hash
+
+        return short_hash(json.dumps(self.rig_side(), sort_keys=True, separators=(",", ":")).encode())
 
     def road_name(self) -> str:
         """The road preset's name, or ``custom`` when a Kiencke-Daiss value overrides it."""

@@ -14,7 +14,7 @@ import numpy as np
 
 from .config import Config, apply_sets
 from .sim import StopResult, simulate
-from .simkernel import READ_SPEED_M_S
+from .readout import READ_SPEED_M_S
 
 P1_VALUES = (2.0, 2.5, 3.0, 3.2, 3.5, 4.0)
 K_VALUES = (3.0, 3.5, 4.0, 4.5, 5.0)

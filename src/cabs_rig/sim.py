@@ -83,7 +83,7 @@ def simulate(cfg: Config, history: bool = True) -> StopResult:
     summary = np.zeros(N_SUMMARY)
     n = run_stop(p, x, dt, int(cfg.get("sim.rig_substeps")), v0, prof.lever_t_s, prof.lever_n,
                  len(prof.lever_t_s), prof.road_t_s, prof.road_kd, len(prof.road_t_s), max_time,
-                 cfg.get("sim.stop_speed_m_s"), hist, summary)
+                 cfg.get("sim.stop_speed_m_s"), cfg.get("readout.wheel_filter_tau_s"), hist, summary)
     hist_named = {name: hist[:n, i].copy() for i, name in enumerate(HIST_COLUMNS)} if history else {}
     return StopResult(hist_named, summarise(summary, cfg))
 
@@ -119,7 +119,8 @@ def simulate_batch(cfgs: list[Config]) -> list[dict[str, Any]]:
     mt = np.array([c.get("sim.max_time_s") for c in cfgs])
     vs = np.array([c.get("sim.stop_speed_m_s") for c in cfgs])
     out = np.zeros((n, N_SUMMARY))
-    run_batch(ps, xs, dt, sub, v0, lt, ln, n_lever, rt, rk, n_road, mt, vs, out)
+    tau = np.array([c.get("readout.wheel_filter_tau_s") for c in cfgs])
+    run_batch(ps, xs, dt, sub, v0, lt, ln, n_lever, rt, rk, n_road, mt, vs, tau, out)
     return [summarise(out[j], c) for j, c in enumerate(cfgs)]
 
 

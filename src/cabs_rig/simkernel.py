@@ -18,6 +18,7 @@ from .model import layout as L
 from .model._jit import njit, njit_parallel
 from .model.rig import MODE_RUN, rig_cycle
 from .model.vehicle import vehicle_step
+from .readout import R_LOCK_TIME, R_LOCKED, R_PEAK, READ_SPEED_M_S, new_readout_kernel, readout_step
 
 #: Columns of a stop's history (one row per host step, at the step's end).
 HIST_COLUMNS = (
@@ -38,12 +39,6 @@ SUMMARY_FIELDS = (
 S = {name: i for i, name in enumerate(SUMMARY_FIELDS)}
 N_SUMMARY = len(SUMMARY_FIELDS)
 
-#: Skid and lock are read while the vehicle is above this speed (5 km/h).
-READ_SPEED_M_S = 5.0 / 3.6
-#: A wheel counts as locked when skid stays above this ...
-LOCK_SKID = 0.99
-#: ... for at least this long (s).
-LOCK_MIN_S = 0.020
 
 
 @njit
@@ -67,7 +62,8 @@ def profile_value(t: float, times: np.ndarray, values: np.ndarray, n: int) -> fl
 @njit
 def run_stop(p: np.ndarray, x: np.ndarray, dt: float, substeps: int, v0: float, lever_t: np.ndarray,
              lever_n: np.ndarray, n_lever: int, road_t: np.ndarray, road_kd: np.ndarray, n_road: int,
-             max_time: float, stop_speed: float, hist: np.ndarray, summary: np.ndarray) -> int:
+             max_time: float, stop_speed: float, filter_tau: float, hist: np.ndarray,
+             summary: np.ndarray) -> int:
     """Integrate one stop from ``v0`` (m/s) with rig state ``x``; fill ``summary`` and, when it
     has rows, ``hist``. Returns the number of host steps taken."""
     mass = p[L.P_VEHICLE_MASS_KG]
@@ -79,11 +75,7 @@ def run_stop(p: np.ndarray, x: np.ndarray, dt: float, substeps: int, v0: float, 
     w0 = x[L.X_WHEEL_SPEED_RAD_S]
     e0 = 0.5 * mass * v * v + 0.5 * inertia * w0 * w0
     out = np.zeros(3)
-    peak = 0.0
-    lock_run = 0.0
-    lock_start = -1.0
-    locked = False
-    lock_time = math.nan
+    rd = new_readout_kernel()
     max_tb = 0.0
     max_temp = x[L.X_CBD_TEMP_C]
     dis_speed = math.nan
@@ -102,21 +94,7 @@ def run_stop(p: np.ndarray, x: np.ndarray, dt: float, substeps: int, v0: float, 
         v_new, dist, frac = vehicle_step(v, dist, f, mass, dt, stop_speed)
         t_new = t + dt * frac
         w = x[L.X_WHEEL_SPEED_RAD_S]
-        vf = v_new if v_new > p[L.P_SLIP_MIN_SPEED_M_S] else p[L.P_SLIP_MIN_SPEED_M_S]
-        skid = (v_new - w * radius) / vf
-        if v_new > READ_SPEED_M_S:
-            if skid > peak:
-                peak = skid
-            if skid > LOCK_SKID:
-                if lock_start < 0.0:
-                    lock_start = t
-                lock_run += t_new - t
-                if lock_run >= LOCK_MIN_S - 1e-9 and not locked:
-                    locked = True
-                    lock_time = lock_start
-            else:
-                lock_run = 0.0
-                lock_start = -1.0
+        skid = readout_step(rd, t_new, t_new - t, v_new, w, radius, p[L.P_SLIP_MIN_SPEED_M_S], filter_tau)
         if out[0] > max_tb:
             max_tb = out[0]
         if x[L.X_CBD_TEMP_C] > max_temp:
@@ -155,9 +133,9 @@ def run_stop(p: np.ndarray, x: np.ndarray, dt: float, substeps: int, v0: float, 
     summary[0] = 1.0 if stopped else 0.0
     summary[1] = t
     summary[2] = dist
-    summary[3] = peak
-    summary[4] = 1.0 if locked else 0.0
-    summary[5] = lock_time
+    summary[3] = rd[R_PEAK]
+    summary[4] = rd[R_LOCKED]
+    summary[5] = rd[R_LOCK_TIME]
     summary[6] = max_tb
     summary[7] = max_temp
     summary[8] = dis_speed
@@ -177,9 +155,9 @@ def run_stop(p: np.ndarray, x: np.ndarray, dt: float, substeps: int, v0: float, 
 def run_batch(ps: np.ndarray, xs: np.ndarray, dt: np.ndarray, substeps: np.ndarray, v0: np.ndarray,
               lever_t: np.ndarray, lever_n: np.ndarray, n_lever: np.ndarray, road_t: np.ndarray,
               road_kd: np.ndarray, n_road: np.ndarray, max_time: np.ndarray, stop_speed: np.ndarray,
-              summaries: np.ndarray) -> None:
+              filter_tau: np.ndarray, summaries: np.ndarray) -> None:
     """Integrate many stops in compiled parallel loops (one row of each array per stop)."""
     empty = np.zeros((0, N_HIST))
     for i in prange(ps.shape[0]):
         run_stop(ps[i], xs[i], dt[i], substeps[i], v0[i], lever_t[i], lever_n[i], n_lever[i], road_t[i],
-                 road_kd[i], n_road[i], max_time[i], stop_speed[i], empty, summaries[i])
+                 road_kd[i], n_road[i], max_time[i], stop_speed[i], filter_tau[i], empty, summaries[i])

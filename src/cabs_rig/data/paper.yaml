@@ -98,5 +98,24 @@ sim:
   stop_speed_m_s: 0.01            # assumption: the vehicle is at rest below 1 cm/s (the quasi-static tyre force vanishes with the speed under the skid floor)
   max_time_s: 60.0                # setting: a stop that has not ended by then is reported as not stopped
 
-rig:
+readout:                          # how skid and lock are read, the same in sim and run
+  wheel_filter_tau_s: 0.003       # setting: first-order low-pass on wheel speed before eq. 17 (passes the lock transient, takes the edge off sensor noise and quantisation)
+
+rig:                              # the rig's hardware side (the simulated prototype runs it)
   spinup_accel_rad_s2: 40.0       # assumption: the road motor spins the wheel up at 40 rad/s^2 (60 km/h in 1.7 s)
+  rate_hz: 1000                   # setting: the rig controller's cycle (RigMeasurement every cycle)
+  substeps: 4                     # setting: model steps per rig cycle (0.25 ms, as sim.rig_substeps)
+  host_timeout_s: 0.020           # setting: no valid HostCommand for 20 ms -> safe (issue 3)
+  road_timeout_s: 0.300           # setting: no RoadCommand for 300 ms -> safe (issue 3)
+  measurement_delay_s: 0.001      # assumption: one cycle of sensor conversion and filtering before a value is sent
+  noise_seed: 1                   # setting: seed of the sensor noise and of random faults
+  noise:                          # one standard deviation of white sensor noise
+    wheel_speed_rad_s: 0.005      # assumption: 1024-line encoder differentiated at 1 kHz, filtered
+    pressure_bar: 0.1             # assumption: 0.05 % of a 200 bar transducer
+    tyre_force_n: 1.0             # assumption: road-motor torque estimate, 0.1 % of 1 kN
+    lever_force_n: 0.3            # assumption: lever load cell
+    cbd_temp_c: 0.1               # assumption: thermocouple
+  limits:                         # the rig's own limits: beyond them it faults and goes safe
+    max_wheel_speed_rad_s: 150.0  # assumption: 130 km/h at the rim, twice the paper's test speed
+    max_pressure_bar: 200.0       # assumption: caliper rating
+    max_cbd_temp_c: 400.0         # assumption: lining data end near 450 C (eq. 12)

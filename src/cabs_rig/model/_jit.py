@@ -20,7 +20,7 @@ _PKG = Path(__file__).resolve().parent.parent
 
 def _source_hash() -> str:
     h = hashlib.sha256()
-    for path in sorted([*(_PKG / "model").glob("*.py"), _PKG / "simkernel.py"]):
+    for path in sorted([*(_PKG / "model").glob("*.py"), _PKG / "simkernel.py", _PKG / "readout.py"]):
         h.update(path.name.encode())
         h.update(path.read_bytes())
     return h.hexdigest()[:16]

@@ -1,0 +1,137 @@
+"""Fault injection for the simulated prototype: seeded, scheduled, from specs or YAML.
+
+``KIND@START[+DURATION][:ARG]``, times in seconds from the rig entering run mode; without a
+duration a fault lasts to the end (``counter_skip`` without one skips once). Kinds:
+
+=================  ===========================================================  ============
+kind               effect on the rig's frames                                   ARG
+=================  ===========================================================  ============
+``drop``           each frame is dropped with probability ARG                   probability
+``delay``          frames go out ARG ms late                                    ms
+``silence``        no frames at all                                             -
+``stuck``          a measured signal keeps its value from the fault's start     signal name
+``bad_crc``        the E2E CRC byte is wrong                                    -
+``counter_freeze`` the E2E counter stops                                        -
+``counter_skip``   the E2E counter jumps by two                                 -
+``out_of_range``   a signal is sent past its DBC range (in the raw headroom)    signal name
+``not_available``  a signal is sent as raw all-ones                             signal name
+``flood``          a higher-priority id (0x050) floods the bus, 8 frames/cycle  -
+=================  ===========================================================  ============
+
+A YAML file holds a list of ``{kind, start_s, duration_s, arg}`` mappings.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from .errors import UsageError
+
+KINDS = ("drop", "delay", "silence", "stuck", "bad_crc", "counter_freeze", "counter_skip", "out_of_range",
+         "not_available", "flood")
+NEEDS_ARG = {"drop": "a probability", "delay": "a delay in ms", "stuck": "a signal", "out_of_range": "a signal",
+             "not_available": "a signal"}
+#: Signals a rig frame carries that a fault may name (message, signal).
+FAULT_SIGNALS = {
+    "wheel_speed_rad_s": "RigMeasurement", "tyre_force_n": "RigMeasurement", "pressure1_bar": "RigMeasurement",
+    "pressure2_bar": "RigMeasurement", "lever_force_n": "RigStatus", "cbd_temp_c": "RigStatus",
+}
+FLOOD_ID = 0x050
+FLOOD_PER_CYCLE = 8
+
+_SPEC = re.compile(r"^(?P<kind>[a-z_]+)@(?P<start>[0-9.eE+-]+?)(?:\+(?P<dur>[0-9.eE+-]+?))?(?::(?P<arg>.+))?$")
+
+
+@dataclass(frozen=True)
+class Fault:
+    """One scheduled fault: active from ``start_s`` for ``duration_s`` (inf: to the end)."""
+
+    kind: str
+    start_s: float
+    duration_s: float = math.inf
+    arg: Any = None
+
+    def active(self, t_run_s: float | None) -> bool:
+        return t_run_s is not None and self.start_s <= t_run_s < self.start_s + self.duration_s
+
+    def __str__(self) -> str:
+        s = f"{self.kind}@{self.start_s:g}"
+        if math.isfinite(self.duration_s):
+            s += f"+{self.duration_s:g}"
+        if self.arg is not None:
+            s += f":{self.arg}"
+        return s
+
+
+def _make(kind: str, start: Any, duration: Any, arg: Any, where: str) -> Fault:
+    if kind not in KINDS:
+        raise UsageError(f"{where}: unknown fault kind {kind!r} (one of {', '.join(KINDS)})")
+    try:
+        start_s = float(start)
+        duration_s = math.inf if duration is None else float(duration)
+    except (TypeError, ValueError) as err:
+        raise UsageError(f"{where}: start and duration must be numbers of seconds") from err
+    if not (math.isfinite(start_s) and start_s >= 0) or not duration_s > 0:
+        raise UsageError(f"{where}: start must be >= 0 and duration > 0")
+    if kind == "counter_skip" and duration is None:
+        duration_s = 1e-9  # one frame
+    if kind in NEEDS_ARG and arg is None:
+        raise UsageError(f"{where}: {kind} needs :ARG ({NEEDS_ARG[kind]})")
+    if kind not in NEEDS_ARG and arg is not None:
+        raise UsageError(f"{where}: {kind} takes no argument")
+    if kind == "drop":
+        try:
+            arg = float(arg)
+        except (TypeError, ValueError) as err:
+            raise UsageError(f"{where}: drop needs a probability in 0..1") from err
+        if not 0.0 <= arg <= 1.0:
+            raise UsageError(f"{where}: drop needs a probability in 0..1")
+    elif kind == "delay":
+        try:
+            arg = float(arg)
+        except (TypeError, ValueError) as err:
+            raise UsageError(f"{where}: delay needs milliseconds") from err
+        if not 0.0 < arg <= 10_000:
+            raise UsageError(f"{where}: delay needs 0 < ms <= 10000")
+    elif kind in ("stuck", "out_of_range", "not_available"):
+        if arg not in FAULT_SIGNALS:
+            raise UsageError(f"{where}: {kind} needs one of the rig's signals: {', '.join(FAULT_SIGNALS)}")
+    return Fault(kind, start_s, duration_s, arg)
+
+
+def parse_fault(spec: str) -> list[Fault]:
+    """One ``--fault`` value: an inline spec, or the path of a YAML list of faults."""
+    if "@" not in spec:
+        return load_faults(spec)
+    m = _SPEC.match(spec.strip())
+    if not m:
+        raise UsageError(f"--fault {spec!r}: expected KIND@START[+DURATION][:ARG]")
+    return [_make(m["kind"], m["start"], m["dur"], m["arg"], f"--fault {spec!r}")]
+
+
+def load_faults(path: str | Path) -> list[Fault]:
+    p = Path(path)
+    try:
+        tree = yaml.safe_load(p.read_text())
+    except OSError as err:
+        raise UsageError(f"--fault {path}: not a fault spec (KIND@START...) and not a readable file") from err
+    except yaml.YAMLError as err:
+        raise UsageError(f"{path}: not valid YAML") from err
+    if not isinstance(tree, list):
+        raise UsageError(f"{path}: a fault file is a list of {{kind, start_s, duration_s, arg}}")
+    out = []
+    for i, e in enumerate(tree):
+        where = f"{path}[{i}]"
+        if not isinstance(e, dict) or "kind" not in e or "start_s" not in e:
+            raise UsageError(f"{where}: needs kind and start_s")
+        extra = set(e) - {"kind", "start_s", "duration_s", "arg"}
+        if extra:
+            raise UsageError(f"{where}: unknown key {sorted(extra)[0]!r}")
+        out.append(_make(str(e["kind"]), e["start_s"], e.get("duration_s"), e.get("arg"), where))
+    return out

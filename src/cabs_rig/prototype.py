@@ -1,0 +1,295 @@
+"""The simulated prototype: the rig's hardware side as a CAN node.
+
+Wheel, tyre contact against the commanded vehicle speed, the fitted brake system, the
+hydraulics and the lining temperature come from the model (:func:`~cabs_rig.model.rig.rig_cycle`,
+stepping ``rig.substeps`` times inside each cycle of its own clock). It applies
+``HostCommand`` and ``RoadCommand``; sends ``RigMeasurement`` every cycle, ``RigStatus``
+every 10 ms and ``RigInfo`` every second, through a sensor model (seeded noise, a
+measurement delay, the DBC's quantisation) and the scheduled faults of :mod:`cabs_rig.faults`.
+
+Local safety, as a real rig controller has: force only in run mode; 20 ms without a valid
+``HostCommand`` or 300 ms without a ``RoadCommand`` (while armed or running), or a limit
+passed, releases the lever actuator, lets the road motor coast and latches the fault until
+the host commands idle.
+"""
+
+from __future__ import annotations
+
+import collections
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+import can
+import numpy as np
+
+from . import __version__
+from .can.codec import BrakeSystem, Codec, FaultBit, HostMode, RigState, dbc_hash, load_codec
+from .can.e2e import E2EReceiver, E2EStatus, next_counter
+from .config import Config
+from .faults import FAULT_SIGNALS, FLOOD_ID, FLOOD_PER_CYCLE, Fault
+from .model import layout as L
+from .model.rig import MODE_ARMED, MODE_IDLE, MODE_RUN, MODE_SAFE, initial_state, rig_cycle
+from .model.tyre import kd_coefficients
+from .params import build_params
+
+RX_MESSAGES = ("HostCommand", "RoadCommand")
+TX_MESSAGES = ("RigMeasurement", "RigStatus", "RigInfo")
+STATUS_EVERY_S = 0.010
+INFO_EVERY_S = 1.0
+
+_MODE_OF_STATE = {RigState.IDLE: MODE_IDLE, RigState.ARMED: MODE_ARMED, RigState.RUN: MODE_RUN,
+                  RigState.SAFE: MODE_SAFE, RigState.FAULT: MODE_SAFE}
+
+
+def software_version() -> tuple[int, int, int]:
+    major, minor, patch = (int(x) for x in __version__.split(".")[:3])
+    return major, minor, patch
+
+
+@dataclass
+class RxCounts:
+    """What the prototype's receivers saw, per message."""
+
+    receivers: dict[str, E2EReceiver] = field(default_factory=dict)
+    unknown: int = 0
+
+
+class Prototype:
+    """The rig node. ``cycle`` runs once per ``period_ns`` from a :class:`~cabs_rig.scheduler.Scheduler`.
+
+    ``on_frame(direction, now_ns, msg)`` is called for every frame sent ("tx") and
+    received ("rx"), for recording. ``faults`` are timed from the rig entering run mode.
+    """
+
+    name = "prototype"
+
+    def __init__(self, cfg: Config, bus: can.BusABC, *, codec: Codec | None = None,
+                 faults: tuple[Fault, ...] | list[Fault] = (),
+                 on_frame: Callable[[str, int, can.Message], None] | None = None) -> None:
+        self.cfg = cfg
+        self.bus = bus
+        self.codec = codec or load_codec()
+        self.faults = list(faults)
+        self.on_frame = on_frame
+        self.p = build_params(cfg)
+        self.x = initial_state(self.p, 0.0)
+        rig = cfg.data["rig"]
+        self.period_ns = int(round(1e9 / rig["rate_hz"]))
+        self.dt = self.period_ns / 1e9
+        self.substeps = int(rig["substeps"])
+        self.host_timeout_ns = int(rig["host_timeout_s"] * 1e9)
+        self.road_timeout_ns = int(rig["road_timeout_s"] * 1e9)
+        self.limits = rig["limits"]
+        self.noise = rig["noise"]
+        self.rng = np.random.default_rng(int(rig["noise_seed"]))
+        self.fault_rng = np.random.default_rng(int(rig["noise_seed"]) + 1)
+        self.delay_cycles = int(round(rig["measurement_delay_s"] / self.dt))
+        self._delayed: collections.deque[tuple[dict[str, float], int]] = collections.deque()
+        self.state = RigState.IDLE
+        self.fault_bits = 0
+        self.rx = RxCounts({m: E2EReceiver() for m in RX_MESSAGES})
+        self.counters = {m: 0 for m in TX_MESSAGES}
+        self.host_mode = HostMode.IDLE
+        self.lever_cmd_n = 0.0
+        self.vehicle_speed_m_s = 0.0
+        self.host_counter = 15  # none applied yet
+        self.last_host_ns: int | None = None
+        self.last_road_ns: int | None = None
+        self.road: tuple[float, float, float] | None = None
+        self.kd = (0.0, 1.0, 0.0)
+        self.run_start_ns: int | None = None
+        self._status_next_ns = 0
+        self._info_next_ns = 0
+        self._stuck: dict[str, float] = {}
+        self._held: list[tuple[int, can.Message]] = []
+        self._out = np.zeros(3)
+        self.tyre_force_n = 0.0
+        self.sent = 0
+        self.brake_system = BrakeSystem[cfg.get("system").upper()]
+        self.config_hash = cfg.rig_hash()
+        self.dbc_hash = dbc_hash()
+        self.sw = software_version()
+
+    # ---- receive --------------------------------------------------------------------
+    def _receive(self, now_ns: int) -> None:
+        while True:
+            msg = self.bus.recv(timeout=0.0)
+            if msg is None:
+                return
+            if self.on_frame is not None:
+                self.on_frame("rx", now_ns, msg)
+            try:
+                m = self.codec.message(msg.arbitration_id)
+            except Exception:  # noqa: BLE001 - not ours: ignored, counted
+                self.rx.unknown += 1
+                continue
+            if m.name not in RX_MESSAGES:
+                continue
+            d = m.decode(bytes(msg.data))
+            status = self.rx.receivers[m.name].check(d.counter, d.crc_ok)
+            if status in (E2EStatus.BAD_CRC, E2EStatus.REPEATED) or d.not_available or d.out_of_range:
+                continue
+            if m.name == "HostCommand":
+                self.host_mode = HostMode(int(d.values["mode"]))
+                self.lever_cmd_n = d.values["lever_force_cmd_n"]
+                self.vehicle_speed_m_s = d.values["vehicle_speed_m_s"]
+                self.host_counter = d.counter
+                self.last_host_ns = now_ns
+            else:
+                road = (d.values["peak_slip"], d.values["peak_mu"], d.values["locked_mu"])
+                if road[0] > 0 and road[1] > road[2] > 0:
+                    if road != self.road:
+                        self.road = road
+                        self.kd = kd_coefficients(*road)
+                    self.last_road_ns = now_ns
+
+    # ---- state machine ----------------------------------------------------------------
+    def _go_fault(self, bit: FaultBit) -> None:
+        self.fault_bits |= int(bit)
+        self.state = RigState.FAULT
+        self.run_start_ns = None
+
+    def _update_state(self, now_ns: int) -> None:
+        active = self.state in (RigState.ARMED, RigState.RUN)
+        if active:
+            if self.last_host_ns is None or now_ns - self.last_host_ns > self.host_timeout_ns:
+                self._go_fault(FaultBit.COMMAND_TIMEOUT)
+            elif self.last_road_ns is None or now_ns - self.last_road_ns > self.road_timeout_ns:
+                self._go_fault(FaultBit.ROAD_TIMEOUT)
+        if self.state == RigState.FAULT:
+            # latched until the host commands idle (and is alive)
+            fresh = self.last_host_ns is not None and now_ns - self.last_host_ns <= self.host_timeout_ns
+            if fresh and self.host_mode == HostMode.IDLE:
+                self.state = RigState.IDLE
+                self.fault_bits = 0
+            return
+        mode = self.host_mode
+        if mode == HostMode.SAFE:
+            self.state = RigState.SAFE
+        elif mode == HostMode.IDLE:
+            self.state = RigState.IDLE
+        elif mode == HostMode.ARMED:
+            if self.state in (RigState.IDLE, RigState.ARMED, RigState.RUN):
+                self.state = RigState.ARMED
+        elif mode == HostMode.RUN:
+            if self.state in (RigState.ARMED, RigState.RUN):
+                if self.state == RigState.ARMED:
+                    self.run_start_ns = now_ns
+                self.state = RigState.RUN
+        if self.state != RigState.RUN:
+            self.run_start_ns = None
+
+    def _check_limits(self) -> None:
+        x, lim = self.x, self.limits
+        if x[L.X_WHEEL_SPEED_RAD_S] > lim["max_wheel_speed_rad_s"]:
+            self._go_fault(FaultBit.OVERSPEED)
+        if max(x[L.X_P1_PA], x[L.X_P2_PA]) / 1e5 > lim["max_pressure_bar"]:
+            self._go_fault(FaultBit.OVERPRESSURE)
+        if x[L.X_CBD_TEMP_C] > lim["max_cbd_temp_c"]:
+            self._go_fault(FaultBit.OVERTEMPERATURE)
+
+    # ---- one cycle --------------------------------------------------------------------
+    def cycle(self, k: int, deadline_ns: int, now_ns: int) -> None:
+        self._receive(now_ns)
+        self._update_state(now_ns)
+        mode = _MODE_OF_STATE[self.state]
+        lever = self.lever_cmd_n if self.state == RigState.RUN else 0.0
+        ka, kb, kc = self.kd
+        self.tyre_force_n = rig_cycle(self.x, self.p, self.dt, self.substeps, mode, lever, self.vehicle_speed_m_s,
+                                      ka, kb, kc, self._out)
+        self._check_limits()
+        self._transmit(now_ns)
+
+    def t_run_s(self, now_ns: int) -> float | None:
+        return None if self.run_start_ns is None else (now_ns - self.run_start_ns) / 1e9
+
+    def _measured(self) -> dict[str, float]:
+        x, n, rng = self.x, self.noise, self.rng
+        return {
+            "wheel_speed_rad_s": max(0.0, x[L.X_WHEEL_SPEED_RAD_S] + rng.normal(0.0, n["wheel_speed_rad_s"])),
+            "tyre_force_n": self.tyre_force_n + rng.normal(0.0, n["tyre_force_n"]),
+            "pressure1_bar": max(0.0, x[L.X_P1_PA] / 1e5 + rng.normal(0.0, n["pressure_bar"])),
+            "pressure2_bar": max(0.0, x[L.X_P2_PA] / 1e5 + rng.normal(0.0, n["pressure_bar"])),
+            "lever_force_n": max(0.0, x[L.X_LEVER_FORCE_N] + rng.normal(0.0, n["lever_force_n"])),
+            "cbd_temp_c": x[L.X_CBD_TEMP_C] + rng.normal(0.0, n["cbd_temp_c"]),
+        }
+
+    def _transmit(self, now_ns: int) -> None:
+        t_run = self.t_run_s(now_ns)
+        active = [f for f in self.faults if f.active(t_run)]
+        kinds = {f.kind for f in active}
+        meas = self._measured()
+        self._delayed.append((meas, self.host_counter))
+        if len(self._delayed) > self.delay_cycles + 1:
+            self._delayed.popleft()
+        meas, host_counter = self._delayed[0]
+        for f in active:
+            if f.kind == "stuck":
+                meas[f.arg] = self._stuck.setdefault(f.arg, meas[f.arg])
+        for sig in list(self._stuck):
+            if not any(f.kind == "stuck" and f.arg == sig for f in active):
+                del self._stuck[sig]
+        self._send("RigMeasurement", {
+            "host_counter_applied": host_counter,
+            "wheel_speed_rad_s": meas["wheel_speed_rad_s"], "tyre_force_n": meas["tyre_force_n"],
+            "pressure1_bar": meas["pressure1_bar"], "pressure2_bar": meas["pressure2_bar"],
+        }, now_ns, active, kinds)
+        if now_ns >= self._status_next_ns:
+            self._status_next_ns = now_ns + int(STATUS_EVERY_S * 1e9) - self.period_ns // 2
+            self._send("RigStatus", {"rig_state": int(self.state), "lever_force_n": meas["lever_force_n"],
+                                     "cbd_temp_c": meas["cbd_temp_c"], "fault_bits": self.fault_bits},
+                       now_ns, active, kinds)
+        if now_ns >= self._info_next_ns:
+            self._info_next_ns = now_ns + int(INFO_EVERY_S * 1e9) - self.period_ns // 2
+            self._send("RigInfo", {"brake_system": int(self.brake_system), "config_hash": self.config_hash,
+                                   "dbc_hash": self.dbc_hash, "sw_version_major": self.sw[0],
+                                   "sw_version_minor": self.sw[1], "sw_version_patch": self.sw[2]},
+                       now_ns, active, kinds)
+        if "flood" in kinds:
+            for _ in range(FLOOD_PER_CYCLE):
+                self._put(can.Message(arbitration_id=FLOOD_ID, data=bytes(8), is_extended_id=False), now_ns)
+        if self._held:
+            due = [m for t, m in self._held if t <= now_ns]
+            self._held = [(t, m) for t, m in self._held if t > now_ns]
+            for m in due:
+                self._put(m, now_ns)
+
+    def _send(self, name: str, values: dict[str, Any], now_ns: int, active: list[Fault], kinds: set[str]) -> None:
+        if "silence" in kinds:
+            return
+        for f in active:
+            if f.kind == "drop" and self.fault_rng.random() < f.arg:
+                return
+        m = self.codec.message(name)
+        c = self.counters[name]
+        if "counter_freeze" not in kinds:
+            c = next_counter(c)
+            if "counter_skip" in kinds:
+                c = next_counter(c)
+        self.counters[name] = c
+        na = [f.arg for f in active if f.kind == "not_available" and FAULT_SIGNALS[f.arg] == name]
+        oor = False
+        for f in active:
+            if f.kind == "out_of_range" and FAULT_SIGNALS[f.arg] == name:
+                spec = m.signal(f.arg)
+                values[f.arg] = spec.phys_max + 0.1 * (spec.phys_max - spec.phys_min)
+                oor = True
+        data = bytearray(m.encode(values, c, not_available=na, allow_out_of_range=oor))
+        if "bad_crc" in kinds:
+            data[0] ^= 0xFF
+        msg = can.Message(arbitration_id=m.frame_id, data=bytes(data), is_extended_id=False)
+        delay = [f.arg for f in active if f.kind == "delay"]
+        if delay:
+            self._held.append((now_ns + int(max(delay) * 1e6), msg))
+            return
+        self._put(msg, now_ns)
+
+    def _put(self, msg: can.Message, now_ns: int) -> None:
+        try:
+            self.bus.send(msg)
+            self.sent += 1
+        except can.CanError:
+            return  # a rig whose bus is down cannot report; its own timeouts take it safe
+        if self.on_frame is not None:
+            self.on_frame("tx", now_ns, msg)
+
