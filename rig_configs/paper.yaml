@@ -98,6 +98,24 @@ sim:
   stop_speed_m_s: 0.01            # assumption: the vehicle is at rest below 1 cm/s (the quasi-static tyre force vanishes with the speed under the skid floor)
   max_time_s: 60.0                # setting: a stop that has not ended by then is reported as not stopped
 
+loop:                             # the host's real-time loop and its supervisor
+  rate_hz: 1000                   # setting: host cycle (HostCommand every cycle)
+  spin_us: 200                    # setting: stop sleeping this long before a deadline and spin (time.sleep here wakes 50-200 us late)
+  rx_timeout_s: 0.010             # setting: no valid RigMeasurement for 10 ms -> safe, exit 3 (issue 4)
+  e2e_error_streak: 3             # setting: this many RigMeasurement E2E errors in a row -> safe, exit 4
+  max_counter_delta: 3            # setting: a counter jump of up to 3 (two frames lost) is not an E2E error
+  max_missed_streak: 5            # setting: more missed cycles in a row -> safe, exit 7
+  connect_timeout_s: 3.0          # setting: RigInfo (sent every 1 s) and a measurement must arrive within 3 s
+  steady_tolerance: 0.01          # setting: spin-up is steady within 1 % of the initial speed ...
+  steady_time_s: 0.3              # setting: ... held for 0.3 s
+  spinup_timeout_s: 10.0          # setting: a wheel not steady after 10 s of spin-up is a rig fault
+  release_s: 0.2                  # setting: lever released for 0.2 s after the vehicle stops, then done
+  safe_hold_s: 0.1                # setting: the safe command is sent for at least 100 ms (issue 4)
+  road_period_s: 0.1              # setting: RoadCommand every 100 ms besides on change (issue 3)
+  max_lever_force_n: 600          # assumption: lever actuator limit, 30 % over the paper's 460 N panic grab
+  max_lever_rate_n_s: 20000       # assumption: actuator rate limit, 460 N in 23 ms (faster than the 0.1 s ramp)
+  expect_config_hash: null        # setting: null = the rig must report this config's own rig-side hash; a number accepts that hash instead
+
 readout:                          # how skid and lock are read, the same in sim and run
   wheel_filter_tau_s: 0.003       # setting: first-order low-pass on wheel speed before eq. 17 (passes the lock transient, takes the edge off sensor noise and quantisation)
 

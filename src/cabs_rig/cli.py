@@ -194,6 +194,50 @@ def cmd_paper(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _faults(specs: list[str]):
+    from .faults import parse_fault
+
+    out = []
+    for spec in specs:
+        out.extend(parse_fault(spec))
+    return out
+
+
+def cmd_prototype(args: argparse.Namespace) -> int:
+    from .hil import check_arm, run_prototype
+
+    check_arm(args.interface, True)
+    cfg = _load_config(args)
+    faults = _faults(args.fault)
+    return run_prototype(cfg, bus_args=args, faults=faults, duration_s=args.duration)
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from .hil import check_arm, run_hil
+
+    check_arm(args.interface, args.arm)
+    cfg = _load_config(args)
+    faults = _faults(args.fault)
+    embed = args.prototype == "embedded" or (args.prototype is None and args.interface in (None, "virtual"))
+    if faults and not embed:
+        raise UsageError("--fault needs the embedded prototype (give faults to 'cabs-rig prototype' instead)")
+    res = run_hil(cfg, bus_args=args, embed_prototype=embed, faults=faults, realtime=args.realtime,
+                  status=sys.stderr)
+    s = res.summary
+    if args.json:
+        _print_json(s)
+    else:
+        print(_human_summary(s))
+        lp = s["loop"]
+        print(f"  loop               {lp['cycles']} cycles at {lp['rate_hz']:g} Hz, {lp['missed_cycles']} missed, "
+              f"lateness p50 {lp['lateness_p50_us']:.0f} us, p99 {lp['lateness_p99_us']:.0f} us, "
+              f"max {lp['lateness_max_us']:.0f} us")
+        print(f"  ended              {s['exit_reason']}" + (f": {s['exit_text']}" if s["exit_text"] else ""))
+    if res.exit_code:
+        print(f"error: {s['exit_text'] or s['exit_reason']}", file=sys.stderr)
+    return res.exit_code
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="cabs-rig", description="Brake dynamometer software for the centrifugal ABS (C-ABS).")
     parser.add_argument("--version", action="version", version=f"cabs-rig {__version__}")
@@ -215,6 +259,28 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--csv", metavar="FILE", help="write one row per stop")
     p.add_argument("--plot", metavar="FILE.png", help="plot outcomes against the first swept key")
     p.set_defaults(func=cmd_sweep)
+
+    from .can.bus import add_bus_arguments
+
+    p = sub.add_parser("run", help="the HIL test: host loop against the rig (default: embedded simulated prototype)")
+    _add_config_args(p)
+    add_bus_arguments(p)
+    p.add_argument("--prototype", choices=("embedded", "none"), default=None,
+                   help="embed the simulated prototype (default: only on the virtual interface)")
+    p.add_argument("--arm", action="store_true", help="required for any interface other than virtual")
+    p.add_argument("--fault", action="append", default=[], metavar="KIND@START[+DURATION][:ARG]|FILE",
+                   help="inject a fault in the embedded prototype")
+    p.add_argument("--realtime", action="store_true", help="ask for SCHED_FIFO and locked memory")
+    p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    p.set_defaults(func=cmd_run)
+
+    p = sub.add_parser("prototype", help="the simulated prototype as a CAN node (the rig's hardware side)")
+    _add_config_args(p)
+    add_bus_arguments(p)
+    p.add_argument("--fault", action="append", default=[], metavar="KIND@START[+DURATION][:ARG]|FILE",
+                   help="inject a fault, timed from entering run mode (seconds)")
+    p.add_argument("--duration", type=float, default=None, metavar="S", help="stop after S seconds")
+    p.set_defaults(func=cmd_prototype)
 
     p = sub.add_parser("paper", help="reproduce the paper's figures 5-10 and check its findings")
     _add_config_args(p)

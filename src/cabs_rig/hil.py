@@ -1,0 +1,189 @@
+"""``cabs-rig run`` and ``cabs-rig prototype``: the nodes on a bus, one scheduler, no threads."""
+
+from __future__ import annotations
+
+import ctypes
+import os
+import signal
+import sys
+import time
+from contextlib import ExitStack
+from dataclasses import dataclass, field
+from typing import IO, Any, Callable
+
+import can
+
+from .can.bus import open_bus
+from .can.codec import load_codec
+from .config import Config
+from .errors import UsageError
+from .faults import Fault
+from .host import Host, Phase, Reason
+from .prototype import RX_MESSAGES as RIG_RX
+from .prototype import TX_MESSAGES as RIG_TX
+from .prototype import Prototype
+from .readout import R_SKID
+from .scheduler import FakeClock, RealClock, Scheduler, Timing
+
+SIGNALS = {signal.SIGINT: Reason.SIGINT, signal.SIGTERM: Reason.SIGTERM}
+
+
+def request_realtime() -> list[str]:
+    """Ask for SCHED_FIFO and locked memory; returns what was refused (empty: all granted)."""
+    refused = []
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(50))
+    except (PermissionError, OSError, AttributeError) as err:
+        refused.append(f"SCHED_FIFO refused ({err})")
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        if libc.mlockall(3) != 0:  # MCL_CURRENT | MCL_FUTURE
+            refused.append(f"mlockall refused ({os.strerror(ctypes.get_errno())})")
+    except (OSError, AttributeError) as err:
+        refused.append(f"mlockall unavailable ({err})")
+    return refused
+
+
+@dataclass
+class RunResult:
+    summary: dict[str, Any]
+    exit_code: int
+    timing: dict[str, Any] = field(default_factory=dict)
+    host: Host | None = None
+    prototype: Prototype | None = None
+
+
+def timing_figures(t: Timing, wall_s: float, cpu_s: float) -> dict[str, Any]:
+    return {
+        "cycles": t.cycles, "missed_cycles": t.missed, "max_missed_streak": t.max_missed_streak,
+        "lateness_p50_us": t.percentile_us(50), "lateness_p99_us": t.percentile_us(99),
+        "lateness_p999_us": t.percentile_us(99.9), "lateness_max_us": t.percentile_us(100),
+        "wall_s": wall_s, "cpu_share": cpu_s / wall_s if wall_s > 0 else None,
+    }
+
+
+class StatusLine:
+    """One live status line on a terminal, refreshed at 10 Hz; silent otherwise."""
+
+    def __init__(self, stream: IO[str] | None) -> None:
+        self.stream = stream
+        self.on = stream is not None and hasattr(stream, "isatty") and stream.isatty()
+        self.next_ns = 0
+
+    def update(self, host: Host, now_ns: int, late_us: float) -> None:
+        if not self.on or now_ns < self.next_ns:
+            return
+        self.next_ns = now_ns + 100_000_000
+        m = host.meas
+        skid = host.readout[R_SKID] if host.phase == Phase.RUNNING else float("nan")
+        self.stream.write(f"\r{host.phase.value:9s} v {host.speed_m_s * 3.6:6.2f} km/h  wheel "
+                          f"{m['wheel_speed_rad_s'] * host.radius * 3.6:6.2f} km/h  skid {skid:5.3f}  "
+                          f"late {late_us:7.1f} us ")
+        self.stream.flush()
+
+    def close(self) -> None:
+        if self.on:
+            self.stream.write("\n")
+            self.stream.flush()
+
+
+def run_hil(cfg: Config, *, bus_args: Any = None, embed_prototype: bool = True, faults: list[Fault] | None = None,
+            prototype_cfg: Config | None = None, clock: Any = None, realtime: bool = False,
+            recorder: Any = None, status: IO[str] | None = None, install_signals: bool = True,
+            on_host: Callable[[Host], None] | None = None) -> RunResult:
+    """Run one dyno test: host (and the embedded prototype on the same virtual bus).
+
+    ``clock``: a :class:`~cabs_rig.scheduler.FakeClock` runs both nodes in lockstep,
+    instantly (tests); default the real clock. ``recorder`` gets every host frame and
+    channel message. Returns the summary and the exit code.
+    """
+    codec = load_codec()
+    clock = clock if clock is not None else RealClock()
+    if realtime:
+        for r in request_realtime():
+            print(f"warning: --realtime: {r}", file=sys.stderr)
+    rig_tx_ids = codec.frame_ids(RIG_TX)
+    with ExitStack() as stack:
+        hbus = open_bus(bus_args, receive_ids=rig_tx_ids, codec=codec)
+        stack.callback(hbus.shutdown)
+        pbus = None
+        if embed_prototype:
+            pbus = open_bus(bus_args, receive_ids=codec.frame_ids(RIG_RX), codec=codec)
+            stack.callback(pbus.shutdown)
+        sched = Scheduler(clock, spin_ns=int(cfg.get("loop.spin_us") * 1000))
+        rec_frame = None
+        rec_msg = None
+        if recorder is not None:
+            def rec_frame(direction: str, ep: int, msg: can.Message) -> None:
+                recorder.frame(direction, ep, msg.arbitration_id, msg.is_extended_id, msg.dlc, bytes(msg.data))
+
+            rec_msg = recorder.record
+        host = Host(cfg, hbus, codec=codec, epoch_ns=clock.epoch_ns, record=rec_msg, on_frame=rec_frame)
+        host.timing = sched.add(host)
+        proto = None
+        if pbus is not None:
+            proto = Prototype(prototype_cfg or cfg, pbus, codec=codec, faults=faults or [])
+            sched.add(proto)
+        if on_host is not None:
+            on_host(host)
+        line = StatusLine(status)
+        inner = host.cycle
+
+        def cycle(k: int, deadline_ns: int, now_ns: int) -> None:
+            inner(k, deadline_ns, now_ns)
+            if recorder is not None:
+                recorder.flush_cycle()
+            line.update(host, now_ns, (now_ns - deadline_ns) / 1e3)
+
+        host.cycle = cycle  # type: ignore[method-assign]
+        old = {}
+        if install_signals:
+            def on_signal(signum: int, frame: Any) -> None:
+                host.signal = int(SIGNALS[signal.Signals(signum)])
+
+            for s in SIGNALS:
+                old[s] = signal.signal(s, on_signal)
+            stack.callback(lambda: [signal.signal(s, h) for s, h in old.items()])
+        wall0, cpu0 = time.monotonic(), time.process_time()
+        try:
+            sched.run(should_stop=lambda: host.finished)
+        finally:
+            line.close()
+        wall, cpu = time.monotonic() - wall0, time.process_time() - cpu0
+        if isinstance(clock, FakeClock):
+            wall = (clock.now_ns() - sched.start_ns) / 1e9
+            cpu = 0.0
+        timing = timing_figures(host.timing, wall, cpu)
+        summary = host.summary()
+        summary["loop"] = {"rate_hz": cfg.get("loop.rate_hz"), **timing}
+        code = int(host.reason) if host.reason is not None else 0
+        return RunResult(summary, code, timing, host, proto)
+
+
+def run_prototype(cfg: Config, *, bus_args: Any, faults: list[Fault], duration_s: float | None,
+                  clock: Any = None) -> int:
+    """``cabs-rig prototype``: the rig node alone on any interface, until a signal or ``duration_s``."""
+    codec = load_codec()
+    clock = clock if clock is not None else RealClock()
+    stop = {"flag": False}
+
+    def on_signal(signum: int, frame: Any) -> None:
+        stop["flag"] = True
+
+    old = {s: signal.signal(s, on_signal) for s in SIGNALS}
+    try:
+        with open_bus(bus_args, receive_ids=codec.frame_ids(RIG_RX), codec=codec) as bus:
+            proto = Prototype(cfg, bus, codec=codec, faults=faults)
+            sched = Scheduler(clock, spin_ns=int(cfg.get("loop.spin_us") * 1000))
+            sched.add(proto)
+            t_end = None if duration_s is None else clock.now_ns() + int(duration_s * 1e9)
+            sched.run(should_stop=lambda: stop["flag"] or (t_end is not None and clock.now_ns() >= t_end))
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+    return 0
+
+
+def check_arm(interface: str | None, arm: bool) -> None:
+    if interface not in (None, "virtual") and not arm:
+        raise UsageError(f"interface {interface!r} can move real hardware: add --arm to confirm")

@@ -1,0 +1,521 @@
+"""The host side of the HIL loop: the vehicle (flywheel), the profiles, the supervisor.
+
+Each cycle :class:`Host` gathers what it consumes into a :class:`HostInput` (the newest
+``RigMeasurement``, the rig's status and info, E2E verdicts, loop timing, signals, bus
+errors), then :meth:`Host.step` (deterministic in its inputs, so a replay can repeat it
+exactly) advances the supervisor and the vehicle with the simulator's own functions, and
+the commands go out: ``HostCommand`` every cycle, ``RoadCommand`` on change and every 100 ms.
+
+Supervisor phases and the ``HostCommand`` mode they send::
+
+    idle -> armed -> running -> stopping -> done        (idle, armed, run, run + lever 0, idle)
+       \\-------\\--------\\----------\\--> safe          (safe: lever 0, road motor coasts)
+
+Anything wrong (rx timeout, an E2E error streak, a measurement out of range or not
+available, a rig fault bit, missed cycles in a row, a bus error, an exception, SIGINT or
+SIGTERM) commands the safe state for at least ``loop.safe_hold_s``, records why, and ends
+with that reason's exit code.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import asdict, dataclass, field
+from typing import Any, Callable
+
+import can
+import numpy as np
+
+from .can.codec import BrakeSystem, Codec, HostMode, RigState, dbc_hash, fault_names, load_codec
+from .can.e2e import E2EReceiver, E2EStatus, next_counter
+from .config import Config
+from .model import layout as L
+from .model.vehicle import vehicle_step
+from .params import KMH, build_params, build_profiles, normal_load_n
+from .readout import R_LOCK_TIME, R_LOCKED, R_PEAK, R_SKID, R_WHEEL_FILT, new_readout, readout_step
+from .simkernel import profile_value
+
+
+class Phase(enum.StrEnum):
+    IDLE = "idle"
+    ARMED = "armed"
+    RUNNING = "running"
+    STOPPING = "stopping"
+    DONE = "done"
+    SAFE = "safe"
+
+
+MODE_OF_PHASE = {Phase.IDLE: HostMode.IDLE, Phase.ARMED: HostMode.ARMED, Phase.RUNNING: HostMode.RUN,
+                 Phase.STOPPING: HostMode.RUN, Phase.DONE: HostMode.IDLE, Phase.SAFE: HostMode.SAFE}
+
+
+class Reason(enum.IntEnum):
+    """Why a run ended: the value is the exit code (README, "Exit codes")."""
+
+    DONE = 0
+    CHECK_FAILED = 1
+    USAGE = 2
+    RX_TIMEOUT = 3
+    E2E = 4
+    MEASUREMENT = 5
+    RIG_FAULT = 6
+    MISSED_CYCLES = 7
+    BUS_ERROR = 8
+    INTERNAL = 9
+    SIGINT = 130
+    SIGTERM = 143
+
+
+@dataclass
+class HostInput:
+    """Everything one host step consumes (recorded on ``/host/input`` for replay)."""
+
+    k: int
+    t_ns: int
+    dt_s: float
+    meas_new: bool = False
+    meas_counter: int = -1
+    host_counter_applied: int = -1
+    wheel_speed_rad_s: float = math.nan
+    tyre_force_n: float = math.nan
+    pressure1_bar: float = math.nan
+    pressure2_bar: float = math.nan
+    meas_bad: list[str] = field(default_factory=list)  # signals not available / out of range
+    e2e_errors: int = 0  # RigMeasurement frames this cycle with a bad CRC, repeated or jumped counter
+    e2e_ok: int = 0
+    rig_state: int = -1
+    fault_bits: int = 0
+    lever_force_n: float = math.nan
+    cbd_temp_c: float = math.nan
+    info_system: int = -1
+    info_config_hash: int = -1
+    info_dbc_hash: int = -1
+    info_sw: list[int] = field(default_factory=list)
+    missed_streak: int = 0
+    signal: int = 0
+    bus_error: str = ""
+
+
+@dataclass
+class HostOutput:
+    """What one host step decided."""
+
+    phase: str
+    mode: int
+    lever_force_cmd_n: float
+    vehicle_speed_m_s: float
+    road: tuple[float, float, float]
+    send_road: bool
+    reason: int | None
+    event: str | None
+
+
+class Host:
+    """The host node; ``cycle`` runs from a :class:`~cabs_rig.scheduler.Scheduler`.
+
+    ``record(channel, epoch_ns, message)`` and ``on_frame(direction, epoch_ns, msg)`` feed
+    the recording; ``epoch_ns(mono_ns)`` maps the scheduler clock to Unix time. ``finished``
+    is set when the run is over (the caller stops the scheduler); ``reason`` tells why.
+    """
+
+    name = "host"
+
+    def __init__(self, cfg: Config, bus: can.BusABC | None, *, codec: Codec | None = None,
+                 epoch_ns: Callable[[int], int] = lambda t: t,
+                 record: Callable[[str, int, dict[str, Any]], None] | None = None,
+                 on_frame: Callable[[str, int, can.Message], None] | None = None,
+                 timing: Any = None) -> None:
+        self.cfg = cfg
+        self.bus = bus
+        self.codec = codec or load_codec()
+        self.epoch_ns = epoch_ns
+        self.record = record
+        self.on_frame = on_frame
+        self.timing = timing
+        lp = cfg.data["loop"]
+        self.lp = lp
+        self.period_ns = int(round(1e9 / lp["rate_hz"]))
+        self.dt = self.period_ns / 1e9
+        p = build_params(cfg)
+        self.mass = p[L.P_VEHICLE_MASS_KG]
+        self.radius = p[L.P_WHEEL_RADIUS_M]
+        self.inertia = p[L.P_WHEEL_INERTIA_KG_M2]
+        self.rolling_nm = p[L.P_ROLLING_RESISTANCE] * p[L.P_NORMAL_LOAD_N] * self.radius
+        self.slip_min = p[L.P_SLIP_MIN_SPEED_M_S]
+        self.stop_speed = cfg.get("sim.stop_speed_m_s")
+        self.max_time_s = cfg.get("sim.max_time_s")
+        self.filter_tau = cfg.get("readout.wheel_filter_tau_s")
+        self.prof = build_profiles(cfg)
+        self.v0 = cfg.get("test.initial_speed_kmh") * KMH
+        self.expect_system = int(BrakeSystem[cfg.get("system").upper()])
+        self.expect_config_hash = int(lp["expect_config_hash"]) if lp["expect_config_hash"] is not None else cfg.rig_hash()
+        self.expect_dbc_hash = dbc_hash()
+        self.meas_rx = E2EReceiver(max_counter_delta=int(lp["max_counter_delta"]))
+        self.other_rx = {m: E2EReceiver(max_counter_delta=int(lp["max_counter_delta"]))
+                         for m in ("RigStatus", "RigInfo")}
+        self.tx_counters = {"HostCommand": 0, "RoadCommand": 0}
+        self.failed_sends = 0
+        self.sent = 0
+        self.signal = 0
+        self.events: list[dict[str, Any]] = []
+        self._last_tx_error = ""
+        # --- state advanced only by step() ---
+        self.phase = Phase.IDLE
+        self.phase_t_ns: int | None = None
+        self.t0_ns: int | None = None
+        self.run_t0_ns: int | None = None
+        self.speed_m_s = self.v0
+        self.distance_m = 0.0
+        self.lever_cmd_n = 0.0
+        self.last_meas_ns: int | None = None
+        self.e2e_streak = 0
+        self.steady_since_ns: int | None = None
+        self.info_ok = False
+        self.have_meas = False
+        self.road_sent_ns: int | None = None
+        self.road_last: tuple[float, float, float] | None = None
+        self.reason: Reason | None = None
+        self.reason_text = ""
+        self.stop_time_s: float | None = None
+        self.finished = False
+        self.readout = new_readout()
+        self.last_wheel = math.nan
+        self.last_wf = math.nan
+        self.max_torque_est = 0.0
+        self.max_temp = -math.inf
+        self.meas = {"wheel_speed_rad_s": math.nan, "tyre_force_n": 0.0}
+        self.cycles = 0
+
+    # ---- the cycle --------------------------------------------------------------------
+    def cycle(self, k: int, deadline_ns: int, now_ns: int) -> None:
+        inp = self.gather(k, now_ns)
+        try:
+            out = self.step(inp)
+        except Exception as err:  # noqa: BLE001 - any bug must still end in the safe state
+            self._enter_safe(inp.t_ns, Reason.INTERNAL, f"internal error: {type(err).__name__}: {err}")
+            out = self._output(inp, False, f"internal error: {type(err).__name__}: {err}")
+        self.transmit(inp, out)
+        if self.record is not None:
+            ep = self.epoch_ns(now_ns)
+            self.record("/host/input", ep, asdict(inp))
+            self.record("/host/state", ep, self.state_message(inp))
+            if out.event:
+                self.record("/supervisor/events", ep, {"phase": out.phase, "event": out.event,
+                                                       "reason": out.reason, "t_ns": inp.t_ns})
+            if self.timing is not None:
+                self.record("/loop/timing", ep, {"k": k, "lateness_us": (now_ns - deadline_ns) / 1e3,
+                                                 "missed": self.timing.missed, "missed_streak": self.timing.missed_streak})
+
+    def gather(self, k: int, now_ns: int) -> HostInput:
+        """Read every frame waiting; keep the newest valid measurement and the newest status and info."""
+        inp = HostInput(k=k, t_ns=now_ns, dt_s=self.dt, signal=self.signal,
+                        missed_streak=self.timing.missed_streak if self.timing is not None else 0)
+        if self._last_tx_error:
+            inp.bus_error = self._last_tx_error
+            self._last_tx_error = ""
+        if self.bus is None:
+            return inp
+        while True:
+            try:
+                msg = self.bus.recv(timeout=0.0)
+            except (can.CanError, OSError) as err:
+                inp.bus_error = f"receive failed: {err}"
+                break
+            if msg is None:
+                break
+            if self.on_frame is not None:
+                self.on_frame("rx", self._rx_epoch(msg, now_ns), msg)
+            if msg.is_error_frame:
+                continue
+            try:
+                m = self.codec.message(msg.arbitration_id)
+            except Exception:  # noqa: BLE001 - a frame not in our DBC: not ours
+                continue
+            if m.name == "RigMeasurement":
+                d = m.decode(bytes(msg.data))
+                st = self.meas_rx.check(d.counter, d.crc_ok)
+                if st in (E2EStatus.BAD_CRC, E2EStatus.REPEATED, E2EStatus.WRONG_SEQUENCE):
+                    inp.e2e_errors += 1
+                    if st != E2EStatus.WRONG_SEQUENCE:
+                        continue
+                else:
+                    inp.e2e_ok += 1
+                bad = sorted(d.not_available | d.out_of_range)
+                if bad:
+                    inp.meas_bad = bad
+                    continue
+                v = d.values
+                inp.meas_new = True
+                inp.meas_counter = d.counter
+                inp.host_counter_applied = int(v["host_counter_applied"]) if "host_counter_applied" in v else -1
+                inp.wheel_speed_rad_s = v["wheel_speed_rad_s"]
+                inp.tyre_force_n = v["tyre_force_n"]
+                inp.pressure1_bar = v["pressure1_bar"]
+                inp.pressure2_bar = v["pressure2_bar"]
+            elif m.name in self.other_rx:
+                d = m.decode(bytes(msg.data))
+                st = self.other_rx[m.name].check(d.counter, d.crc_ok)
+                if st in (E2EStatus.BAD_CRC, E2EStatus.REPEATED):
+                    continue
+                v = d.values
+                if m.name == "RigStatus":
+                    inp.rig_state = int(v.get("rig_state", -1))
+                    inp.fault_bits = int(v.get("fault_bits", 0))
+                    inp.lever_force_n = v.get("lever_force_n", math.nan)
+                    inp.cbd_temp_c = v.get("cbd_temp_c", math.nan)
+                else:
+                    inp.info_system = int(v.get("brake_system", -1))
+                    inp.info_config_hash = int(v.get("config_hash", -1))
+                    inp.info_dbc_hash = int(v.get("dbc_hash", -1))
+                    inp.info_sw = [int(v.get(f"sw_version_{p}", -1)) for p in ("major", "minor", "patch")]
+        return inp
+
+    def _rx_epoch(self, msg: can.Message, now_ns: int) -> int:
+        # Kernel (or bus) receive time when the interface gives one in Unix time, else ours.
+        ts = msg.timestamp
+        ours = self.epoch_ns(now_ns)
+        if ts and abs(ts * 1e9 - ours) < 10e9:
+            return int(ts * 1e9)
+        return ours
+
+    # ---- the deterministic step -------------------------------------------------------
+    def _enter(self, phase: Phase, t_ns: int) -> None:
+        self.phase = phase
+        self.phase_t_ns = t_ns
+
+    def _enter_safe(self, t_ns: int, reason: Reason, text: str) -> None:
+        if self.phase == Phase.SAFE:
+            return
+        self.reason = reason
+        self.reason_text = text
+        self._enter(Phase.SAFE, t_ns)
+
+    def _in_phase_s(self, t_ns: int) -> float:
+        return 0.0 if self.phase_t_ns is None else (t_ns - self.phase_t_ns) / 1e9
+
+    def step(self, inp: HostInput) -> HostOutput:
+        """Advance supervisor and vehicle by one cycle from ``inp``; deterministic."""
+        t = inp.t_ns
+        if self.t0_ns is None:
+            self.t0_ns = t
+            self.phase_t_ns = t
+        before = self.phase
+        lp = self.lp
+        if inp.meas_new:
+            self.last_meas_ns = t
+            self.have_meas = True
+            self.meas = {"wheel_speed_rad_s": inp.wheel_speed_rad_s, "tyre_force_n": inp.tyre_force_n}
+        if inp.e2e_errors and not inp.e2e_ok:
+            self.e2e_streak += inp.e2e_errors
+        elif inp.e2e_ok:
+            self.e2e_streak = 0
+        if not math.isnan(inp.cbd_temp_c):
+            self.max_temp = max(self.max_temp, inp.cbd_temp_c)
+        if inp.info_system >= 0:
+            self._check_info(inp)
+        self._supervise(inp)
+        event = None if self.phase == before else f"{before.value} -> {self.phase.value}"
+        if event and self.phase == Phase.SAFE:
+            event += f": {self.reason_text}"
+        # vehicle and profiles
+        if self.phase == Phase.RUNNING:
+            f = self.meas["tyre_force_n"]
+            self.speed_m_s, self.distance_m, frac = vehicle_step(self.speed_m_s, self.distance_m, f, self.mass,
+                                                                 self.dt, self.stop_speed)
+            t_run = (t - self.run_t0_ns) / 1e9
+            self._readout(inp, t_run, f)
+            if self.speed_m_s <= 0.0:
+                self.stop_time_s = t_run - self.dt + self.dt * frac
+                self._enter(Phase.STOPPING, t)
+                event = "running -> stopping: vehicle at rest"
+            elif t_run >= self.max_time_s:
+                self._enter(Phase.STOPPING, t)
+                event = "running -> stopping: sim.max_time_s reached"
+        return self._output(inp, True, event)
+
+    def _readout(self, inp: HostInput, t_run: float, f: float) -> None:
+        if not inp.meas_new:
+            return
+        r = self.readout
+        readout_step(r, t_run, self.dt, self.speed_m_s, inp.wheel_speed_rad_s, self.radius, self.slip_min,
+                     self.filter_tau)
+        wf = r[R_WHEEL_FILT]
+        if not math.isnan(self.last_wf) and self.speed_m_s > 5.0 * KMH:
+            # brake torque from the wheel's balance (eq. 13): T_b = F R - N f_r R - I dw/dt
+            est = f * self.radius - self.rolling_nm - self.inertia * (wf - self.last_wf) / self.dt
+            self.max_torque_est = max(self.max_torque_est, est)
+        self.last_wf = wf
+
+    def _check_info(self, inp: HostInput) -> None:
+        if self.info_ok:
+            return
+        problems = []
+        if inp.info_system != self.expect_system:
+            names = {int(b): b.name.lower() for b in BrakeSystem}
+            problems.append(f"brake system {names.get(inp.info_system, inp.info_system)} fitted, "
+                            f"config expects {names[self.expect_system]}")
+        if inp.info_config_hash != self.expect_config_hash:
+            problems.append(f"rig config hash {inp.info_config_hash:#06x}, expected {self.expect_config_hash:#06x}")
+        if inp.info_dbc_hash != self.expect_dbc_hash:
+            problems.append(f"DBC hash {inp.info_dbc_hash:#06x}, expected {self.expect_dbc_hash:#06x}")
+        if problems:
+            self._enter_safe(inp.t_ns, Reason.USAGE, "arming refused: RigInfo mismatch: " + "; ".join(problems))
+        else:
+            self.info_ok = True
+
+    def _supervise(self, inp: HostInput) -> None:
+        t, lp, ph = inp.t_ns, self.lp, self.phase
+        if ph in (Phase.SAFE, Phase.DONE):
+            hold = lp["safe_hold_s"] if ph == Phase.SAFE else lp["release_s"] / 2
+            if self._in_phase_s(t) >= hold:
+                self.finished = True
+            return
+        if inp.signal:
+            self._enter_safe(t, Reason(inp.signal), "SIGINT" if inp.signal == Reason.SIGINT else "SIGTERM")
+            return
+        if inp.bus_error:
+            self._enter_safe(t, Reason.BUS_ERROR, f"bus error: {inp.bus_error}")
+            return
+        if inp.missed_streak > lp["max_missed_streak"]:
+            self._enter_safe(t, Reason.MISSED_CYCLES, f"{inp.missed_streak} cycles missed in a row")
+            return
+        if ph == Phase.IDLE:
+            if self.info_ok and self.have_meas:
+                self._enter(Phase.ARMED, t)
+            elif self._in_phase_s(t) > lp["connect_timeout_s"]:
+                what = "RigInfo" if not self.info_ok else "RigMeasurement"
+                self._enter_safe(t, Reason.RX_TIMEOUT, f"no {what} within {lp['connect_timeout_s']:g} s")
+            return
+        # armed, running, stopping: the rig must be alive and healthy
+        if self.last_meas_ns is None or (t - self.last_meas_ns) / 1e9 > lp["rx_timeout_s"]:
+            age = "never" if self.last_meas_ns is None else f"{(t - self.last_meas_ns) / 1e6:.1f} ms ago"
+            self._enter_safe(t, Reason.RX_TIMEOUT, f"no valid RigMeasurement (last {age})")
+            return
+        if self.e2e_streak >= lp["e2e_error_streak"]:
+            self._enter_safe(t, Reason.E2E, f"{self.e2e_streak} RigMeasurement E2E errors in a row")
+            return
+        if inp.meas_bad:
+            self._enter_safe(t, Reason.MEASUREMENT, "measurement not available or out of range: "
+                             + ", ".join(inp.meas_bad))
+            return
+        if inp.rig_state == int(RigState.FAULT) or inp.fault_bits:
+            self._enter_safe(t, Reason.RIG_FAULT, "rig fault: " + (", ".join(fault_names(inp.fault_bits)) or "fault state"))
+            return
+        if ph == Phase.ARMED:
+            w = self.meas["wheel_speed_rad_s"]
+            steady = abs(w * self.radius - self.v0) <= lp["steady_tolerance"] * self.v0
+            if steady:
+                if self.steady_since_ns is None:
+                    self.steady_since_ns = t
+                if (t - self.steady_since_ns) / 1e9 >= lp["steady_time_s"]:
+                    self._enter(Phase.RUNNING, t)
+                    self.run_t0_ns = t
+            else:
+                self.steady_since_ns = None
+                if self._in_phase_s(t) > lp["spinup_timeout_s"]:
+                    self._enter_safe(t, Reason.RIG_FAULT, f"wheel not steady at {self.v0 / KMH:g} km/h after "
+                                     f"{lp['spinup_timeout_s']:g} s of spin-up")
+        elif ph == Phase.STOPPING and self._in_phase_s(t) >= lp["release_s"]:
+            self._enter(Phase.DONE, t)
+
+    def _output(self, inp: HostInput, ok: bool, event: str | None) -> HostOutput:
+        lp, ph = self.lp, self.phase
+        lever = 0.0
+        road = tuple(float(v) for v in self.prof.road_triples[0])
+        if ph == Phase.RUNNING and self.run_t0_ns is not None:
+            t_run = (inp.t_ns - self.run_t0_ns) / 1e9
+            target = profile_value(t_run, self.prof.lever_t_s, self.prof.lever_n, len(self.prof.lever_t_s))
+            target = min(max(target, 0.0), lp["max_lever_force_n"])
+            step = lp["max_lever_rate_n_s"] * self.dt
+            lever = min(target, self.lever_cmd_n + step) if target > self.lever_cmd_n else max(target, self.lever_cmd_n - step)
+            seg = int(np.searchsorted(self.prof.road_t_s, t_run, side="right")) - 1
+            road = tuple(float(v) for v in self.prof.road_triples[max(seg, 0)])
+        self.lever_cmd_n = lever
+        speed = self.speed_m_s if ph in (Phase.RUNNING, Phase.STOPPING, Phase.DONE) else self.v0
+        send_road = (self.road_last != road or self.road_sent_ns is None
+                     or (inp.t_ns - self.road_sent_ns) / 1e9 >= lp["road_period_s"] - 1e-9)
+        if send_road:
+            self.road_last = road
+            self.road_sent_ns = inp.t_ns
+        self.cycles += 1
+        return HostOutput(ph.value, int(MODE_OF_PHASE[ph]), lever, max(0.0, speed), road, send_road,
+                          int(self.reason) if self.reason is not None else None, event)
+
+    # ---- transmit ---------------------------------------------------------------------
+    def transmit(self, inp: HostInput, out: HostOutput) -> None:
+        self.last_output = out
+        if self.bus is None:
+            return
+        c = next_counter(self.tx_counters["HostCommand"])
+        self.tx_counters["HostCommand"] = c
+        msgs = [("HostCommand", {"mode": out.mode, "lever_force_cmd_n": out.lever_force_cmd_n,
+                                 "vehicle_speed_m_s": min(out.vehicle_speed_m_s, 40.0)}, c)]
+        if out.send_road:
+            c = next_counter(self.tx_counters["RoadCommand"])
+            self.tx_counters["RoadCommand"] = c
+            msgs.append(("RoadCommand", dict(zip(("peak_slip", "peak_mu", "locked_mu"), out.road)), c))
+        for name, values, counter in msgs:
+            m = self.codec.message(name)
+            msg = can.Message(arbitration_id=m.frame_id, data=m.encode(values, counter), is_extended_id=False)
+            try:
+                self.bus.send(msg)
+                self.sent += 1
+            except (can.CanError, OSError) as err:
+                self.failed_sends += 1
+                if self.record is not None:
+                    self.record("/supervisor/events", self.epoch_ns(inp.t_ns),
+                                {"phase": out.phase, "event": f"send failed: {name}: {err}", "reason": out.reason,
+                                 "t_ns": inp.t_ns})
+                if self.phase != Phase.SAFE:
+                    self._last_tx_error = f"send failed: {err}"
+                continue
+            if self.on_frame is not None:
+                self.on_frame("tx", self.epoch_ns(inp.t_ns), msg)
+
+    # ---- reporting --------------------------------------------------------------------
+    def state_message(self, inp: HostInput) -> dict[str, Any]:
+        out = self.last_output
+        return {"k": inp.k, "phase": out.phase, "mode": out.mode, "lever_force_cmd_n": out.lever_force_cmd_n,
+                "vehicle_speed_m_s": self.speed_m_s, "distance_m": self.distance_m,
+                "skid_ratio": float(self.readout[R_SKID]) if self.phase == Phase.RUNNING else None,
+                "wheel_speed_rad_s": self.meas["wheel_speed_rad_s"], "tyre_force_n": self.meas["tyre_force_n"],
+                "road": list(out.road), "e2e_streak": self.e2e_streak}
+
+    def summary(self) -> dict[str, Any]:
+        """The ``run --json`` object: the keys of ``sim --json``, from measurements."""
+        cfg = self.cfg
+        stopped = self.stop_time_s is not None
+        r = self.readout
+        lock_time = float(r[R_LOCK_TIME])
+        return {
+            "system": cfg.get("system"),
+            "road": cfg.road_name(),
+            "stopped": stopped,
+            "stop_time_s": self.stop_time_s,
+            "stop_distance_m": self.distance_m if stopped else None,
+            "mean_decel_m_s2": self.v0 / self.stop_time_s if stopped and self.stop_time_s else None,
+            "peak_skid_ratio": float(r[R_PEAK]),
+            "wheel_locked": bool(r[R_LOCKED]),
+            "lock_time_s": None if math.isnan(lock_time) else lock_time,
+            "max_brake_torque_nm": self.max_torque_est,
+            "max_cbd_temp_c": (self.max_temp if math.isfinite(self.max_temp) else None)
+            if cfg.get("system") == "cabs" else None,
+            "cbd_disengage_speed_kmh": None,
+            "energy_balance_error": None,
+            "normal_load_n": normal_load_n(cfg),
+            "wheel_radius_m": cfg.get("wheel.radius_m"),
+            "initial_speed_kmh": cfg.get("test.initial_speed_kmh"),
+            "lever_force_n": cfg.get("test.lever_force_n"),
+            "estimated": {"max_brake_torque_nm": "from the wheel's balance (eq. 13) on measured tyre force and "
+                                                 "filtered wheel speed",
+                          "peak_skid_ratio": "from measured wheel speed through readout.wheel_filter_tau_s",
+                          "max_cbd_temp_c": "RigStatus cbd_temp_c, sampled every 10 ms"},
+            "unavailable": {"cbd_disengage_speed_kmh": "the bus carries no CBD engagement state",
+                            "energy_balance_error": "the bus carries no brake heat"},
+            "exit_reason": (self.reason.name.lower() if self.reason is not None else "done"),
+            "exit_code": int(self.reason) if self.reason is not None else 0,
+            "exit_text": self.reason_text,
+            "e2e": {"RigMeasurement": {k: getattr(self.meas_rx, k) for k in ("ok", "bad_crc", "repeated", "jumps", "lost")}},
+            "failed_sends": self.failed_sends,
+        }
