@@ -12,7 +12,7 @@ kind               effect on the rig's frames                                   
 ``stuck``          a measured signal keeps its value from the fault's start     signal name
 ``bad_crc``        the E2E CRC byte is wrong                                    -
 ``counter_freeze`` the E2E counter stops                                        -
-``counter_skip``   the E2E counter jumps by two                                 -
+``counter_skip``   the E2E counter jumps by six (past the receiver's tolerance)   -
 ``out_of_range``   a signal is sent past its DBC range (in the raw headroom)    signal name
 ``not_available``  a signal is sent as raw all-ones                             signal name
 ``flood``          a higher-priority id (0x050) floods the bus, 8 frames/cycle  -

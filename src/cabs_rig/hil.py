@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import ctypes
+import gc
 import os
 import signal
 import sys
@@ -87,6 +88,26 @@ class StatusLine:
             self.stream.flush()
 
 
+def warm_up(cfg: Config) -> None:
+    """Call every compiled function once before the loop starts (loading numba's cache
+    takes tens of milliseconds on first call: it must not land in a cycle)."""
+    import numpy as np
+
+    from .model.rig import MODE_RUN, initial_state, rig_cycle
+    from .model.tyre import kd_coefficients
+    from .model.vehicle import vehicle_step
+    from .params import build_params
+    from .readout import new_readout, readout_step
+    from .simkernel import profile_value
+
+    p = build_params(cfg)
+    x = initial_state(p, 10.0)
+    rig_cycle(x, p, 1e-3, 2, MODE_RUN, 100.0, 10.0, *kd_coefficients(0.2, 0.6, 0.5), np.zeros(3))
+    vehicle_step(10.0, 0.0, 100.0, 100.0, 1e-3, 0.01)
+    readout_step(new_readout(), 0.0, 1e-3, 10.0, 40.0, 0.25, 0.5, 0.003)
+    profile_value(0.5, np.array([0.0, 1.0]), np.array([0.0, 1.0]), 2)
+
+
 def run_hil(cfg: Config, *, bus_args: Any = None, embed_prototype: bool = True, faults: list[Fault] | None = None,
             prototype_cfg: Config | None = None, clock: Any = None, realtime: bool = False,
             recorder: Any = None, status: IO[str] | None = None, install_signals: bool = True,
@@ -99,6 +120,7 @@ def run_hil(cfg: Config, *, bus_args: Any = None, embed_prototype: bool = True, 
     """
     codec = load_codec()
     clock = clock if clock is not None else RealClock()
+    warm_up(cfg)
     if realtime:
         for r in request_realtime():
             print(f"warning: --realtime: {r}", file=sys.stderr)
@@ -123,7 +145,9 @@ def run_hil(cfg: Config, *, bus_args: Any = None, embed_prototype: bool = True, 
         proto = None
         if pbus is not None:
             proto = Prototype(prototype_cfg or cfg, pbus, codec=codec, faults=faults or [])
-            sched.add(proto)
+            # half a host period after the host: the rig applies the command the host just
+            # sent and its reply is waiting at the host's next cycle; the two never collide
+            sched.add(proto, offset_ns=host.period_ns // 2)
         if on_host is not None:
             on_host(host)
         line = StatusLine(status)
@@ -145,9 +169,16 @@ def run_hil(cfg: Config, *, bus_args: Any = None, embed_prototype: bool = True, 
                 old[s] = signal.signal(s, on_signal)
             stack.callback(lambda: [signal.signal(s, h) for s, h in old.items()])
         wall0, cpu0 = time.monotonic(), time.process_time()
+        # No collector pauses inside the loop: what exists now is frozen out of its reach,
+        # and the loop's own garbage is acyclic (freed by reference counting).
+        gc.collect()
+        gc.freeze()
+        gc.disable()
         try:
             sched.run(should_stop=lambda: host.finished)
         finally:
+            gc.enable()
+            gc.unfreeze()
             line.close()
         wall, cpu = time.monotonic() - wall0, time.process_time() - cpu0
         if isinstance(clock, FakeClock):
@@ -166,6 +197,7 @@ def run_prototype(cfg: Config, *, bus_args: Any, faults: list[Fault], duration_s
     codec = load_codec()
     clock = clock if clock is not None else RealClock()
     stop = {"flag": False}
+    warm_up(cfg)
 
     def on_signal(signum: int, frame: Any) -> None:
         stop["flag"] = True

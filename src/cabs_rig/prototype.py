@@ -35,6 +35,8 @@ from .params import build_params
 RX_MESSAGES = ("HostCommand", "RoadCommand")
 TX_MESSAGES = ("RigMeasurement", "RigStatus", "RigInfo")
 STATUS_EVERY_S = 0.010
+#: A ``counter_skip`` fault advances the counter by this much (past any sane max_counter_delta).
+COUNTER_SKIP = 6
 INFO_EVERY_S = 1.0
 
 _MODE_OF_STATE = {RigState.IDLE: MODE_IDLE, RigState.ARMED: MODE_ARMED, RigState.RUN: MODE_RUN,
@@ -257,22 +259,23 @@ class Prototype:
     def _send(self, name: str, values: dict[str, Any], now_ns: int, active: list[Fault], kinds: set[str]) -> None:
         if "silence" in kinds:
             return
-        for f in active:
-            if f.kind == "drop" and self.fault_rng.random() < f.arg:
-                return
         m = self.codec.message(name)
         c = self.counters[name]
         if "counter_freeze" not in kinds:
             c = next_counter(c)
             if "counter_skip" in kinds:
-                c = next_counter(c)
+                for _ in range(COUNTER_SKIP - 1):
+                    c = next_counter(c)
         self.counters[name] = c
+        for f in active:
+            if f.kind == "drop" and self.fault_rng.random() < f.arg:
+                return  # lost on the wire: its counter was spent, so the receiver sees the gap
         na = [f.arg for f in active if f.kind == "not_available" and FAULT_SIGNALS[f.arg] == name]
         oor = False
         for f in active:
             if f.kind == "out_of_range" and FAULT_SIGNALS[f.arg] == name:
                 spec = m.signal(f.arg)
-                values[f.arg] = spec.phys_max + 0.1 * (spec.phys_max - spec.phys_min)
+                values[f.arg] = 0.5 * (spec.maximum + spec.phys_max)  # past the DBC range, inside the headroom
                 oor = True
         data = bytearray(m.encode(values, c, not_available=na, allow_out_of_range=oor))
         if "bad_crc" in kinds:

@@ -1,0 +1,235 @@
+"""The HIL loop on a fake clock in lockstep: agreement with sim, the sequence, every
+supervisor transition driven by the prototype's fault injection, RigInfo checks."""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+
+import can
+import pytest
+
+from cabs_rig import config
+from cabs_rig.can.codec import HostMode, RigState
+from cabs_rig.faults import parse_fault
+from cabs_rig.hil import run_hil
+from cabs_rig.host import Phase, Reason
+from cabs_rig.scheduler import FakeClock
+from cabs_rig.sim import simulate
+
+_n = itertools.count()
+
+
+def bus_args() -> argparse.Namespace:
+    return argparse.Namespace(interface="virtual", channel=f"test-hil-{next(_n)}", bitrate=None, can_config=None)
+
+
+def hil(cfg, faults=(), prototype_cfg=None, on_host=None):
+    fl = [f for spec in faults for f in parse_fault(spec)]
+    return run_hil(cfg, bus_args=bus_args(), faults=fl, prototype_cfg=prototype_cfg, clock=FakeClock(),
+                   install_signals=False, on_host=on_host)
+
+
+@pytest.fixture(scope="module")
+def fast(base):
+    """A shorter stop (30 km/h) for the fault tests."""
+    return config.apply_sets(base, ["test.initial_speed_kmh=30"])
+
+
+@pytest.mark.parametrize("system", ["cabs", "original", "eabs"])
+@pytest.mark.parametrize("surface", ["dry", "wet"])
+def test_run_agrees_with_sim(base, system, surface):
+    cfg = config.apply_sets(base, [f"system={system}", f"road.surface={surface}"])
+    r = hil(cfg)
+    s = simulate(cfg, history=False).summary
+    assert r.exit_code == 0, r.summary["exit_text"]
+    run = r.summary
+    assert abs(run["stop_distance_m"] - s["stop_distance_m"]) / s["stop_distance_m"] < 0.02
+    assert run["wheel_locked"] == s["wheel_locked"]
+    assert abs(run["peak_skid_ratio"] - s["peak_skid_ratio"]) < 0.03
+    for k in ("stop_time_s", "mean_decel_m_s2", "lock_time_s", "max_brake_torque_nm", "max_cbd_temp_c",
+              "cbd_disengage_speed_kmh", "energy_balance_error", "normal_load_n", "system", "road"):
+        assert k in run
+    assert run["energy_balance_error"] is None and "energy_balance_error" in run["unavailable"]
+
+
+def test_sequence_spin_up_steady_brake_release(fast):
+    phases, wheel_at_run = [], []
+
+    def watch(host):
+        inner = host.step
+
+        def step(inp):
+            out = inner(inp)
+            if not phases or phases[-1] != out.phase:
+                phases.append(out.phase)
+                if out.phase == "running":
+                    wheel_at_run.append(host.meas["wheel_speed_rad_s"])
+            return out
+
+        host.step = step
+
+    r = hil(fast, on_host=watch)
+    assert r.exit_code == 0
+    assert phases == ["idle", "armed", "running", "stopping", "done"]
+    v0 = 30 / 3.6
+    assert wheel_at_run[0] * 0.2435 == pytest.approx(v0, rel=0.01)  # spun up and steady before braking
+    assert r.prototype.state == RigState.IDLE  # done commands idle
+
+
+def _safe_seen_by_rig(r):
+    return r.prototype.host_mode == HostMode.SAFE or r.prototype.state in (RigState.SAFE, RigState.FAULT)
+
+
+@pytest.mark.parametrize("fault, reason, words", [
+    ("silence@0.3", Reason.RX_TIMEOUT, "no valid RigMeasurement"),
+    ("delay@0.3+0.2:30", Reason.RX_TIMEOUT, "no valid RigMeasurement"),
+    ("bad_crc@0.3", Reason.E2E, "E2E errors in a row"),
+    ("counter_freeze@0.3", Reason.E2E, "E2E errors in a row"),
+    ("out_of_range@0.3:tyre_force_n", Reason.MEASUREMENT, "tyre_force_n"),
+    ("not_available@0.3:wheel_speed_rad_s", Reason.MEASUREMENT, "wheel_speed_rad_s"),
+])
+def test_fault_drives_supervisor_to_safe(fast, fault, reason, words):
+    r = hil(fast, faults=[fault])
+    assert r.exit_code == int(reason), r.summary["exit_text"]
+    assert words in r.summary["exit_text"]
+    assert r.host.phase == Phase.SAFE
+    assert r.prototype.host_mode == HostMode.SAFE  # the rig got the safe command
+
+
+def test_rig_limit_is_a_rig_fault(fast):
+    r = hil(config.apply_sets(fast, ["rig.limits.max_wheel_speed_rad_s=20"]),
+            prototype_cfg=config.apply_sets(fast, ["rig.limits.max_wheel_speed_rad_s=20"]))
+    # the host expects the rig's own hash: give it the prototype's config (same limits)
+    assert r.exit_code == int(Reason.RIG_FAULT) and "overspeed" in r.summary["exit_text"]
+    assert r.prototype.state == RigState.FAULT
+
+
+def test_counter_skip_is_counted_not_fatal(fast):
+    r = hil(fast, faults=["counter_skip@0.3"])
+    assert r.exit_code == 0
+    assert r.host.meas_rx.jumps == 1
+
+
+def test_drop_loses_frames_counted(fast):
+    r = hil(fast, faults=["drop@0.3+0.5:0.2"])
+    assert r.host.meas_rx.lost > 20
+    assert r.exit_code in (0, int(Reason.E2E))
+
+
+def test_flood_does_not_disturb_the_host(fast):
+    r = hil(fast, faults=["flood@0.2+0.5"])
+    assert r.exit_code == 0
+    assert r.prototype.sent > 8 * 400
+
+
+def test_stuck_signal_holds_its_value(fast):
+    seen = []
+
+    def watch(host):
+        inner = host.gather
+
+        def gather(k, now):
+            inp = inner(k, now)
+            if host.phase == Phase.RUNNING and inp.meas_new:
+                seen.append(inp.wheel_speed_rad_s)
+            return inp
+
+        host.gather = gather
+
+    r = hil(fast, faults=["stuck@0.2+0.3:wheel_speed_rad_s"], on_host=watch)
+    window = seen[210:490]
+    assert len(set(window)) == 1 and len(set(seen[:150])) > 50
+    assert r.exit_code == 0
+
+
+def test_missed_cycles_go_safe(fast):
+    def stall(host):
+        inner = host.step
+        clock = {}
+
+        def step(inp):
+            out = inner(inp)
+            if host.phase == Phase.RUNNING and "done" not in clock:
+                clock["done"] = True
+                host.timing.missed_streak = 0
+                stall.clock.advance(10_000_000)  # a 10 ms stall inside a cycle
+            return out
+
+        host.step = step
+
+    fc = FakeClock()
+    stall.clock = fc
+    r = run_hil(fast, bus_args=bus_args(), clock=fc, install_signals=False, on_host=stall)
+    assert r.exit_code == int(Reason.MISSED_CYCLES)
+    assert "missed in a row" in r.summary["exit_text"]
+
+
+def test_bus_error_goes_safe_and_counts_failed_sends(fast):
+    def breaker(host):
+        inner = host.step
+        real_send = host.bus.send
+
+        def send(msg, timeout=None):
+            if host.phase in (Phase.RUNNING, Phase.SAFE) and host.cycles > 1500:
+                raise can.CanOperationError("link down")
+            return real_send(msg, timeout)
+
+        host.bus.send = send
+        host.step = inner
+
+    r = hil(fast, on_host=breaker)
+    assert r.exit_code == int(Reason.BUS_ERROR)
+    assert r.host.failed_sends >= 100  # the safe command keeps trying for 100 ms, every failure counted
+
+
+def test_exception_in_step_is_internal_error_and_safe(fast):
+    def boom(host):
+        inner = host._readout
+
+        def bad(*a):
+            if host.distance_m > 5.0:
+                raise ZeroDivisionError("injected")
+            return inner(*a)
+
+        host._readout = bad
+
+    r = hil(fast, on_host=boom)
+    assert r.exit_code == int(Reason.INTERNAL) and "injected" in r.summary["exit_text"]
+    assert r.prototype.host_mode == HostMode.SAFE
+
+
+@pytest.mark.parametrize("sig", [Reason.SIGINT, Reason.SIGTERM])
+def test_signal_goes_safe_with_its_code(fast, sig):
+    def later(host):
+        inner = host.gather
+
+        def gather(k, now):
+            if k == 2500:
+                host.signal = int(sig)
+            return inner(k, now)
+
+        host.gather = gather
+
+    r = hil(fast, on_host=later)
+    assert r.exit_code == int(sig)
+    assert r.prototype.host_mode == HostMode.SAFE
+
+
+def test_riginfo_mismatch_refuses_to_arm(fast):
+    other = config.apply_sets(fast, ["brakes.p1_ratio=3.5"])
+    r = hil(fast, prototype_cfg=other)
+    assert r.exit_code == 2
+    assert "arming refused" in r.summary["exit_text"] and "config hash" in r.summary["exit_text"]
+    assert r.prototype.state != RigState.ARMED and r.prototype.x[0] == 0.0  # the wheel never moved
+
+
+def test_riginfo_system_mismatch(fast):
+    r = hil(fast, prototype_cfg=config.apply_sets(fast, ["system=original"]))
+    assert r.exit_code == 2 and "brake system original fitted" in r.summary["exit_text"]
+
+
+def test_expected_hash_can_be_given(fast):
+    other = config.apply_sets(fast, ["brakes.p1_ratio=3.0"])
+    r = hil(config.apply_sets(fast, [f"loop.expect_config_hash={other.rig_hash()}"]), prototype_cfg=other)
+    assert r.exit_code == 0
