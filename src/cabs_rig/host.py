@@ -241,7 +241,7 @@ class Host:
                         continue
                 else:
                     inp.e2e_ok += 1
-                bad = sorted(d.not_available | d.out_of_range)
+                bad = sorted((d.not_available - {"host_counter_applied"}) | d.out_of_range)
                 if bad:
                     inp.meas_bad = bad
                     continue

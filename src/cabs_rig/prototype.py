@@ -100,6 +100,7 @@ class Prototype:
         self.road: tuple[float, float, float] | None = None
         self.kd = (0.0, 1.0, 0.0)
         self.run_start_ns: int | None = None
+        self.active_since_ns: int | None = None
         self._status_next_ns = 0
         self._info_next_ns = 0
         self._stuck: dict[str, float] = {}
@@ -154,9 +155,11 @@ class Prototype:
     def _update_state(self, now_ns: int) -> None:
         active = self.state in (RigState.ARMED, RigState.RUN)
         if active:
+            # a road never received counts from the moment the rig became active
+            road_ns = self.last_road_ns if self.last_road_ns is not None else self.active_since_ns
             if self.last_host_ns is None or now_ns - self.last_host_ns > self.host_timeout_ns:
                 self._go_fault(FaultBit.COMMAND_TIMEOUT)
-            elif self.last_road_ns is None or now_ns - self.last_road_ns > self.road_timeout_ns:
+            elif road_ns is None or now_ns - road_ns > self.road_timeout_ns:
                 self._go_fault(FaultBit.ROAD_TIMEOUT)
         if self.state == RigState.FAULT:
             # latched until the host commands idle (and is alive)
@@ -172,6 +175,8 @@ class Prototype:
             self.state = RigState.IDLE
         elif mode == HostMode.ARMED:
             if self.state in (RigState.IDLE, RigState.ARMED, RigState.RUN):
+                if self.state == RigState.IDLE:
+                    self.active_since_ns = now_ns
                 self.state = RigState.ARMED
         elif mode == HostMode.RUN:
             if self.state in (RigState.ARMED, RigState.RUN):
@@ -231,11 +236,13 @@ class Prototype:
         for sig in list(self._stuck):
             if not any(f.kind == "stuck" and f.arg == sig for f in active):
                 del self._stuck[sig]
-        self._send("RigMeasurement", {
-            "host_counter_applied": host_counter,
-            "wheel_speed_rad_s": meas["wheel_speed_rad_s"], "tyre_force_n": meas["tyre_force_n"],
-            "pressure1_bar": meas["pressure1_bar"], "pressure2_bar": meas["pressure2_bar"],
-        }, now_ns, active, kinds)
+        values = {"wheel_speed_rad_s": meas["wheel_speed_rad_s"], "tyre_force_n": meas["tyre_force_n"],
+                  "pressure1_bar": meas["pressure1_bar"], "pressure2_bar": meas["pressure2_bar"]}
+        none_yet = host_counter > 14  # no HostCommand applied yet: the DBC's "not available"
+        if not none_yet:
+            values["host_counter_applied"] = host_counter
+        self._send("RigMeasurement", values, now_ns, active, kinds,
+                   ("host_counter_applied",) if none_yet else ())
         if now_ns >= self._status_next_ns:
             self._status_next_ns = now_ns + int(STATUS_EVERY_S * 1e9) - self.period_ns // 2
             self._send("RigStatus", {"rig_state": int(self.state), "lever_force_n": meas["lever_force_n"],
@@ -256,7 +263,8 @@ class Prototype:
             for m in due:
                 self._put(m, now_ns)
 
-    def _send(self, name: str, values: dict[str, Any], now_ns: int, active: list[Fault], kinds: set[str]) -> None:
+    def _send(self, name: str, values: dict[str, Any], now_ns: int, active: list[Fault], kinds: set[str],
+              not_available: tuple[str, ...] = ()) -> None:
         if "silence" in kinds:
             return
         m = self.codec.message(name)
@@ -270,7 +278,7 @@ class Prototype:
         for f in active:
             if f.kind == "drop" and self.fault_rng.random() < f.arg:
                 return  # lost on the wire: its counter was spent, so the receiver sees the gap
-        na = [f.arg for f in active if f.kind == "not_available" and FAULT_SIGNALS[f.arg] == name]
+        na = [*not_available, *(f.arg for f in active if f.kind == "not_available" and FAULT_SIGNALS[f.arg] == name)]
         oor = False
         for f in active:
             if f.kind == "out_of_range" and FAULT_SIGNALS[f.arg] == name:
