@@ -78,7 +78,8 @@ class StatusLine:
         m = host.meas
         skid = host.readout[R_SKID] if host.phase == Phase.RUNNING else float("nan")
         self.stream.write(f"\r{host.phase.value:9s} v {host.speed_m_s * 3.6:6.2f} km/h  wheel "
-                          f"{m['wheel_speed_rad_s'] * host.radius * 3.6:6.2f} km/h  skid {skid:5.3f}  "
+                          f"{(m['wheel_speed_rad_s'] or 0.0) * host.radius * 3.6:6.2f} km/h  skid {skid:5.3f}  "
+                          f"p1 {m.get('pressure1_bar') or 0.0:5.1f} p2 {m.get('pressure2_bar') or 0.0:5.1f} bar  "
                           f"late {late_us:7.1f} us ")
         self.stream.flush()
 

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import enum
 import math
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from typing import Any, Callable
 
 import can
@@ -77,17 +77,17 @@ class HostInput:
     meas_new: bool = False
     meas_counter: int = -1
     host_counter_applied: int = -1
-    wheel_speed_rad_s: float = math.nan
-    tyre_force_n: float = math.nan
-    pressure1_bar: float = math.nan
-    pressure2_bar: float = math.nan
+    wheel_speed_rad_s: float | None = None
+    tyre_force_n: float | None = None
+    pressure1_bar: float | None = None
+    pressure2_bar: float | None = None
     meas_bad: list[str] = field(default_factory=list)  # signals not available / out of range
     e2e_errors: int = 0  # RigMeasurement frames this cycle with a bad CRC, repeated or jumped counter
     e2e_ok: int = 0
     rig_state: int = -1
     fault_bits: int = 0
-    lever_force_n: float = math.nan
-    cbd_temp_c: float = math.nan
+    lever_force_n: float | None = None
+    cbd_temp_c: float | None = None
     info_system: int = -1
     info_config_hash: int = -1
     info_dbc_hash: int = -1
@@ -180,11 +180,10 @@ class Host:
         self.stop_time_s: float | None = None
         self.finished = False
         self.readout = new_readout()
-        self.last_wheel = math.nan
         self.last_wf = math.nan
         self.max_torque_est = 0.0
         self.max_temp = -math.inf
-        self.meas = {"wheel_speed_rad_s": math.nan, "tyre_force_n": 0.0}
+        self.meas: dict[str, float | None] = {"wheel_speed_rad_s": None, "tyre_force_n": 0.0}
         self.cycles = 0
 
     # ---- the cycle --------------------------------------------------------------------
@@ -198,7 +197,7 @@ class Host:
         self.transmit(inp, out)
         if self.record is not None:
             ep = self.epoch_ns(now_ns)
-            self.record("/host/input", ep, asdict(inp))
+            self.record("/host/input", ep, dict(vars(inp)))
             self.record("/host/state", ep, self.state_message(inp))
             if out.event:
                 self.record("/supervisor/events", ep, {"phase": out.phase, "event": out.event,
@@ -262,8 +261,8 @@ class Host:
                 if m.name == "RigStatus":
                     inp.rig_state = int(v.get("rig_state", -1))
                     inp.fault_bits = int(v.get("fault_bits", 0))
-                    inp.lever_force_n = v.get("lever_force_n", math.nan)
-                    inp.cbd_temp_c = v.get("cbd_temp_c", math.nan)
+                    inp.lever_force_n = v.get("lever_force_n")
+                    inp.cbd_temp_c = v.get("cbd_temp_c")
                 else:
                     inp.info_system = int(v.get("brake_system", -1))
                     inp.info_config_hash = int(v.get("config_hash", -1))
@@ -305,12 +304,13 @@ class Host:
         if inp.meas_new:
             self.last_meas_ns = t
             self.have_meas = True
-            self.meas = {"wheel_speed_rad_s": inp.wheel_speed_rad_s, "tyre_force_n": inp.tyre_force_n}
+            self.meas = {"wheel_speed_rad_s": inp.wheel_speed_rad_s, "tyre_force_n": inp.tyre_force_n,
+                         "pressure1_bar": inp.pressure1_bar, "pressure2_bar": inp.pressure2_bar}
         if inp.e2e_errors and not inp.e2e_ok:
             self.e2e_streak += inp.e2e_errors
         elif inp.e2e_ok:
             self.e2e_streak = 0
-        if not math.isnan(inp.cbd_temp_c):
+        if inp.cbd_temp_c is not None:
             self.max_temp = max(self.max_temp, inp.cbd_temp_c)
         if inp.info_system >= 0:
             self._check_info(inp)
