@@ -1,0 +1,317 @@
+"""Reading a cabs-rig recording: metadata, attachments, channels and decoded messages.
+
+:func:`open_recording` checks that the file is MCAP and a cabs-rig recording of a layout
+this version reads (:class:`RecordingError` otherwise, one line). A finished file is read
+through its summary and indexes (mcap's seeking reader); a file that was never finished
+(the writer was killed, the disk filled, a copy was cut short) is read record by record up
+to the damage, and the :class:`Recording` says so: ``truncated`` is true and
+``stopped_at`` is the byte offset where the readable part ends.
+
+:class:`Scan` is that record-by-record pass, also used by :func:`~cabs_rig.recording.recover.recover`:
+it frames the records itself (opcode, length, body) so a record cut short is seen as such,
+has mcap's :class:`~mcap.stream_reader.StreamReader` parse each whole record, and opens a
+chunk only when all of it is there and its CRC holds.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import struct
+from collections.abc import Iterable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import IO, Any
+
+import zstandard
+from mcap.exceptions import McapError
+from mcap.opcode import Opcode
+from mcap.reader import SeekingReader
+from mcap.records import Attachment, Channel, Chunk, DataEnd, Footer, McapRecord, Message, Metadata, Schema
+from mcap.stream_reader import MAGIC_SIZE, StreamReader, breakup_chunk
+
+from cabs_rig.recording import layout
+from cabs_rig.recording.errors import RecordingError
+
+__all__ = ["MCAP_MAGIC", "Recording", "RecordingError", "Scan", "check_mcap", "open_recording"]
+
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+_RECORD_HEAD = struct.Struct("<BQ")
+# What a damaged file makes mcap's reader raise (its parsers, zstandard, lz4).
+_DAMAGE: tuple[type[Exception], ...] = (McapError, ValueError, struct.error, EOFError, KeyError, IndexError,
+                                        OverflowError, MemoryError, RuntimeError, zstandard.ZstdError)
+
+Item = tuple[str, int, Any]
+
+
+def check_mcap(path: str | Path) -> int:
+    """The size of ``path`` if it starts with the MCAP magic; raises :class:`RecordingError` if not."""
+    path = Path(path)
+    try:
+        with open(path, "rb") as f:
+            magic = f.read(MAGIC_SIZE)
+            size = f.seek(0, io.SEEK_END)
+    except OSError as err:
+        raise RecordingError(f"cannot read {path}: {err.strerror or err}", path=str(path)) from err
+    if magic != MCAP_MAGIC:
+        what = "empty" if size == 0 else "not an MCAP file"
+        raise RecordingError(f"{path} is {what}", path=str(path))
+    return size
+
+
+class Scan:
+    """Every record of an MCAP file in file order, up to the first damage.
+
+    Iterating yields the header, schemas, channels, messages (out of their chunks, a
+    chunk only once all of it has been read and checked), attachments, metadata, data
+    end and footer records. Afterwards ``complete`` says whether the file ended properly
+    (footer and closing magic), ``data_complete`` whether the data section did (its
+    DataEnd record was read), ``stopped_at`` is the offset where the good records end and
+    ``reason`` what stopped the scan (``None`` when complete). Raises
+    :class:`RecordingError` if the file is not MCAP.
+    """
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+        self.size = check_mcap(self.path)
+        self.complete = False
+        self.data_complete = False
+        self.stopped_at = MAGIC_SIZE
+        self.reason: str | None = None
+
+    def __iter__(self) -> Iterator[McapRecord]:
+        self.complete = self.data_complete = False
+        self.stopped_at, self.reason = MAGIC_SIZE, None
+        with open(self.path, "rb") as f:
+            f.seek(MAGIC_SIZE)
+            yield from self._records(f)
+
+    def _stop(self, offset: int, reason: str) -> None:
+        self.stopped_at = offset
+        self.reason = reason
+
+    def _records(self, f: IO[bytes]) -> Iterator[McapRecord]:
+        offset = MAGIC_SIZE
+        while True:
+            head = f.read(_RECORD_HEAD.size)
+            if len(head) < _RECORD_HEAD.size:
+                self._stop(offset, "the file ends without a footer (never finished, or cut short)"
+                           if not head else f"the file ends inside a record header at byte {offset}")
+                return
+            opcode, length = _RECORD_HEAD.unpack(head)
+            end = offset + _RECORD_HEAD.size + length
+            if end > self.size:
+                self._stop(offset, f"the record at byte {offset} ({_opname(opcode)}, {length} bytes) "
+                           f"is cut short by the end of the file")
+                return
+            body = f.read(length)
+            try:
+                record = next(StreamReader(io.BytesIO(head + body), skip_magic=True, emit_chunks=True).records)
+                inner = breakup_chunk(record, validate_crc=True) if isinstance(record, Chunk) else None
+            except Exception as err:  # a whole record that does not parse or decompress is damage
+                self._stop(offset, f"the record at byte {offset} ({_opname(opcode)}) is damaged: "
+                           f"{type(err).__name__}: {err}")
+                return
+            offset = end
+            self.stopped_at = offset
+            if inner is not None:
+                yield from inner
+                continue
+            yield record
+            if isinstance(record, DataEnd):
+                self.data_complete = True
+            elif isinstance(record, Footer):
+                if f.read(MAGIC_SIZE) == MCAP_MAGIC:
+                    self.complete = True
+                    self.stopped_at = offset + MAGIC_SIZE
+                    self.reason = None
+                else:
+                    self._stop(offset, "the footer is not followed by the closing magic")
+                return
+
+
+def _opname(opcode: int) -> str:
+    try:
+        return Opcode(opcode).name.lower()
+    except ValueError:
+        return f"opcode 0x{opcode:02x}"
+
+
+def _decode(channel: Channel, data: bytes) -> Any:
+    if channel.message_encoding == layout.MESSAGE_ENCODING:
+        return json.loads(data)
+    return bytes(data)
+
+
+@dataclass
+class _Contents:
+    """What a scan collected, for a file without a usable summary."""
+
+    metadata: dict[str, dict[str, str]] = field(default_factory=dict)
+    attachments: dict[str, bytes] = field(default_factory=dict)
+    schemas: dict[int, Schema] = field(default_factory=dict)
+    channels: dict[int, Channel] = field(default_factory=dict)
+    counts: dict[int, int] = field(default_factory=dict)
+    start_ns: int | None = None
+    end_ns: int | None = None
+
+
+class Recording:
+    """An open cabs-rig recording (see :func:`open_recording`).
+
+    ``metadata`` is the ``cabs-rig`` metadata record (``all_metadata`` every metadata
+    record by name), ``indexed`` whether the file was read through its summary and
+    indexes, ``truncated`` whether it was never finished (read up to ``stopped_at``,
+    ``reason`` says why it stops there),
+    ``start_ns``/``end_ns`` the first and last log time (``None`` without messages).
+    """
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+        self.size = check_mcap(self.path)
+        self.truncated = False
+        self.stopped_at: int | None = None
+        self.reason: str | None = None
+        self._contents: _Contents | None = None
+        summary_ok = False
+        try:
+            with open(self.path, "rb") as f:
+                f.seek(-MAGIC_SIZE, io.SEEK_END)
+                if f.read(MAGIC_SIZE) != MCAP_MAGIC or self.size < 2 * MAGIC_SIZE:
+                    raise EOFError("no closing magic")  # never finished: do not trust the tail
+                f.seek(0)
+                reader = SeekingReader(f, validate_crcs=True)
+                summary = reader.get_summary()
+                if summary is not None and summary.statistics is not None:
+                    self._schemas = dict(summary.schemas)
+                    self._channels = dict(summary.channels)
+                    stats = summary.statistics
+                    self._counts = {cid: stats.channel_message_counts.get(cid, 0) for cid in self._channels}
+                    self.start_ns = stats.message_start_time if stats.message_count else None
+                    self.end_ns = stats.message_end_time if stats.message_count else None
+                    self._attachment_names = [a.name for a in summary.attachment_indexes]
+                    all_metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
+                    summary_ok = True
+        except _DAMAGE:
+            summary_ok = False
+        self.indexed = summary_ok  # read through the summary and indexes
+        if not summary_ok:
+            all_metadata = self._read_by_scan().metadata
+        self.all_metadata: dict[str, dict[str, str]] = all_metadata
+        self.metadata: dict[str, str] = self._check_metadata(all_metadata)
+
+    def _read_by_scan(self) -> _Contents:
+        c = _Contents()
+        scan = Scan(self.path)
+        for rec in scan:
+            if isinstance(rec, Message):
+                c.counts[rec.channel_id] = c.counts.get(rec.channel_id, 0) + 1
+                c.start_ns = rec.log_time if c.start_ns is None else min(c.start_ns, rec.log_time)
+                c.end_ns = rec.log_time if c.end_ns is None else max(c.end_ns, rec.log_time)
+            elif isinstance(rec, Channel):
+                c.channels.setdefault(rec.id, rec)
+                c.counts.setdefault(rec.id, 0)
+            elif isinstance(rec, Schema):
+                c.schemas.setdefault(rec.id, rec)
+            elif isinstance(rec, Attachment):
+                c.attachments.setdefault(rec.name, bytes(rec.data))
+            elif isinstance(rec, Metadata):
+                c.metadata.setdefault(rec.name, dict(rec.metadata))
+        self._contents = c
+        self._schemas, self._channels = c.schemas, c.channels
+        self._counts = {cid: n for cid, n in c.counts.items() if cid in c.channels}
+        self._attachment_names = list(c.attachments)
+        self.start_ns, self.end_ns = c.start_ns, c.end_ns
+        self.truncated = not scan.complete
+        self.stopped_at = scan.stopped_at
+        self.reason = scan.reason
+        return c
+
+    def _check_metadata(self, all_metadata: dict[str, dict[str, str]]) -> dict[str, str]:
+        meta = all_metadata.get(layout.METADATA_NAME)
+        if meta is None:
+            cut = " (or cut short before it)" if self.truncated else ""
+            raise RecordingError(f"{self.path} is an MCAP file but not a cabs-rig recording: "
+                                 f"no '{layout.METADATA_NAME}' metadata{cut}", path=str(self.path))
+        version = meta.get(layout.META_LAYOUT_VERSION, "")
+        if not version.isdigit():
+            raise RecordingError(f"{self.path}: bad {layout.META_LAYOUT_VERSION} {version!r}", path=str(self.path))
+        if int(version) > layout.LAYOUT_VERSION:
+            raise RecordingError(f"{self.path} has layout version {version}; this cabs-rig reads up to "
+                                 f"{layout.LAYOUT_VERSION}", path=str(self.path))
+        return meta
+
+    @property
+    def attachment_names(self) -> list[str]:
+        """Names of the attachments, in file order."""
+        return list(self._attachment_names)
+
+    def attachment(self, name: str) -> bytes | None:
+        """The data of attachment ``name`` (e.g. ``config.yaml``), or ``None`` if there is none."""
+        if self._contents is not None:
+            return self._contents.attachments.get(name)
+        with open(self.path, "rb") as f:
+            for a in SeekingReader(f, validate_crcs=True).iter_attachments():
+                if a.name == name:
+                    return bytes(a.data)
+        return None
+
+    def channels(self) -> dict[str, int]:
+        """Topic -> number of messages (a channel registered without messages counts 0)."""
+        out: dict[str, int] = {}
+        for cid, ch in self._channels.items():
+            out[ch.topic] = out.get(ch.topic, 0) + self._counts.get(cid, 0)
+        return out
+
+    def schema(self, topic: str) -> dict[str, Any] | None:
+        """The JSON schema of ``topic``'s channel, or ``None`` (no such channel or no schema)."""
+        for ch in self._channels.values():
+            if ch.topic == topic:
+                sc = self._schemas.get(ch.schema_id)
+                if sc is not None and sc.encoding == layout.SCHEMA_ENCODING:
+                    return json.loads(sc.data)
+                return None
+        return None
+
+    def messages(self, topics: Iterable[str] | str | None = None) -> Iterator[Item]:
+        """``(topic, log_time_ns, message)`` in file order (per topic: recording order).
+
+        ``topics`` limits the topics (default: all). JSON messages come decoded; a message
+        of another encoding comes as bytes. In a truncated file it stops at the damage.
+        """
+        wanted = {topics} if isinstance(topics, str) else (None if topics is None else set(topics))
+        if self._contents is not None:
+            yield from self._scan_messages(wanted)
+            return
+        with open(self.path, "rb") as f:
+            try:
+                for _, channel, message in SeekingReader(f, validate_crcs=True).iter_messages(
+                        topics=None if wanted is None else sorted(wanted), log_time_order=False):
+                    yield channel.topic, message.log_time, _decode(channel, message.data)
+            except _DAMAGE as err:
+                raise RecordingError(f"{self.path} is damaged ({type(err).__name__}: {err}); "
+                                     f"'cabs-rig recover' copies what can be read", path=str(self.path)) from err
+
+    def _scan_messages(self, wanted: set[str] | None) -> Iterator[Item]:
+        channels: dict[int, Channel] = {}
+        for rec in Scan(self.path):
+            if isinstance(rec, Channel):
+                channels.setdefault(rec.id, rec)
+            elif isinstance(rec, Message):
+                ch = channels.get(rec.channel_id)
+                if ch is not None and (wanted is None or ch.topic in wanted):
+                    yield ch.topic, rec.log_time, _decode(ch, rec.data)
+
+    def __repr__(self) -> str:
+        state = f", truncated at byte {self.stopped_at}" if self.truncated else ""
+        return f"Recording({str(self.path)!r}, {sum(self._counts.values())} messages{state})"
+
+
+def open_recording(path: str | Path) -> Recording:
+    """Open the recording at ``path`` for reading.
+
+    Raises :class:`RecordingError` (one line) if it cannot be read, is not MCAP, is
+    another program's MCAP, or has a newer layout. A file that was never finished opens
+    with ``truncated`` true and holds what could be read.
+    """
+    return Recording(path)

@@ -1,0 +1,464 @@
+"""The loop side of a recording: cheap, never blocks, never raises once started.
+
+The real-time loop runs in one Python thread; a second thread in its process would take
+the GIL from it for milliseconds. So the MCAP file is written by a separate process
+(:mod:`cabs_rig.recording.writer`), and this side only collects a cycle's records in a
+list, pickles the list once per cycle (:meth:`Recorder.flush_cycle`) and writes it to a
+non-blocking pipe. What the pipe does not take waits in a local buffer of at most
+``max_pending_bytes``; beyond that a cycle's whole batch is dropped and counted.
+
+Typical use (one cycle: frames as they are sent and received, the cycle's records, then
+one :meth:`~Recorder.flush_cycle`)::
+
+    with Recorder(path, metadata=meta, attachments=att, dbc=dbc_bytes) as rec:
+        while running:
+            ...
+            rec.frame("tx", t_ns, 0x100, False, 6, frame)
+            rec.record("/host/state", t_ns, state_dict)
+            rec.flush_cycle()
+    # rec.stats: what was sent and dropped, the writer's exit code, the file size
+
+The dicts given to :meth:`~Recorder.record` are pickled at the next
+:meth:`~Recorder.flush_cycle`: do not change them before it. The pipe's write end is not
+inheritable, so a subprocess started later does not keep the writer from seeing EOF (a
+bare ``os.fork()`` would).
+"""
+
+from __future__ import annotations
+
+import collections
+import fcntl
+import json
+import os
+import pickle
+import select
+import site
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from types import TracebackType
+from typing import Any
+
+from cabs_rig import __version__
+from cabs_rig.recording import _wire, layout
+from cabs_rig.recording.errors import RecordingError
+
+__all__ = ["Recorder", "RecorderStats"]
+
+START_TIMEOUT_S = 20.0  # the writer imports cantools and mcap, parses the DBC, opens the file
+PIPE_SIZE = 1 << 20  # Linux's default ceiling for unprivileged F_SETPIPE_SZ
+WRITEV_MAX = 64  # buffers per writev call
+
+_PICKLE = pickle.dumps
+_LENGTH = _wire.LENGTH.pack
+_TX, _RX, _RECORD = _wire.TX, _wire.RX, _wire.RECORD
+
+
+@dataclass(frozen=True)
+class RecorderStats:
+    """What a recording got, from :meth:`Recorder.close`.
+
+    ``records_sent``/``batches_sent`` reached the writer's pipe whole; ``records_dropped``
+    /``batches_dropped`` did not (pending buffer full, writer gone, or still pending at
+    the close deadline). ``writer_exit_code`` is the writer's exit status (negative: the
+    signal that killed it; ``None``: it never started). ``bytes_written`` is the file's
+    size, ``messages_written`` the MCAP messages the writer reported (``None`` if it
+    reported nothing, e.g. killed), ``max_pending_bytes_seen`` the local buffer's peak.
+    """
+
+    path: Path
+    records_sent: int
+    records_dropped: int
+    batches_sent: int
+    batches_dropped: int
+    writer_exit_code: int | None
+    bytes_written: int
+    messages_written: int | None
+    max_pending_bytes_seen: int
+    writer_report: dict[str, int] | None
+
+    @property
+    def ok(self) -> bool:
+        """The writer finished the file and nothing was dropped."""
+        return self.writer_exit_code == 0 and self.records_dropped == 0 and self.batches_dropped == 0
+
+
+def _check_strings(metadata: dict[str, str]) -> dict[str, str]:
+    bad = [k for k, v in metadata.items() if not isinstance(k, str) or not isinstance(v, str)]
+    if bad:
+        raise RecordingError(f"metadata must map strings to strings: {bad}")
+    return dict(metadata)
+
+
+class Recorder:
+    """Records one run to ``path`` (overwritten) through a writer process.
+
+    ``metadata`` becomes the ``cabs-rig`` metadata record (strings; see
+    :func:`~cabs_rig.recording.layout.make_metadata`; ``layout_version`` and
+    ``software_version`` are filled in when missing), ``attachments`` are
+    ``(name, media_type, data)``, ``dbc`` the DBC's bytes (the writer decodes the frames
+    with it). Raises :class:`RecordingError` for metadata that is not strings.
+    """
+
+    def __init__(self, path: str | Path, *, metadata: dict[str, str], attachments: list[tuple[str, str, bytes]],
+                 dbc: bytes, max_pending_bytes: int = 8 << 20) -> None:
+        self.path = Path(path)
+        meta = _check_strings(metadata)
+        meta.setdefault(layout.META_LAYOUT_VERSION, str(layout.LAYOUT_VERSION))
+        meta.setdefault(layout.META_SOFTWARE_VERSION, __version__)
+        self._header = {"wire": _wire.WIRE_VERSION, "metadata": meta,
+                        "attachments": [(str(n), str(m), bytes(d)) for n, m, d in attachments], "dbc": bytes(dbc)}
+        self.max_pending_bytes = int(max_pending_bytes)
+        self._batch: list[tuple[Any, ...]] = []
+        self._pending: collections.deque[list[Any]] = collections.deque()  # [memoryview, records]
+        self._pending_bytes = 0
+        self._fd = -1
+        self._proc: subprocess.Popen[bytes] | None = None
+        self._running = False  # started, not closed, writer not known dead
+        self._closed = False
+        self.records_sent = 0
+        self.records_dropped = 0
+        self.batches_sent = 0
+        self.batches_dropped = 0
+        self.max_pending_bytes_seen = 0
+        self.internal_errors = 0
+        self.stats: RecorderStats | None = None
+
+    # --- life cycle ----------------------------------------------------------------------
+
+    def start(self) -> None:
+        """Spawn the writer, hand it the header and wait until the file is open.
+
+        Blocks up to ``START_TIMEOUT_S`` (call it before the loop starts). Raises
+        :class:`RecordingError` if already started or if the writer cannot start (the
+        writer's own one-line reason, e.g. a directory that does not exist).
+        """
+        if self._proc is not None or self._closed:
+            raise RecordingError("recorder already started")
+        try:
+            header = _PICKLE(self._header, 5)
+        except Exception as err:
+            raise RecordingError(f"cannot pass the recording's header to the writer: {err}") from err
+        r, w = os.pipe()
+        try:
+            fcntl.fcntl(w, fcntl.F_SETPIPE_SZ, PIPE_SIZE)
+        except (AttributeError, OSError):
+            pass  # the default 64 KiB pipe; the pending buffer takes the rest
+        try:
+            self._proc = subprocess.Popen(self._command(), stdin=r, stdout=subprocess.PIPE, env=self._env(),
+                                          close_fds=True, process_group=0)
+        except OSError as err:
+            os.close(w)
+            raise RecordingError(f"cannot start the recording's writer: {err}") from err
+        finally:
+            os.close(r)
+        self._fd = w
+        os.set_blocking(w, False)
+        deadline = time.monotonic() + START_TIMEOUT_S
+        try:
+            _write_all(w, _LENGTH(len(header)) + header, deadline)
+        except OSError:
+            pass  # the writer exited at once (its reason comes below) or hangs (the timeout does)
+        line = self._read_line(max(0.0, deadline - time.monotonic()))
+        if line != _wire.READY:
+            self._abort()
+            if line.startswith(_wire.ERROR_PREFIX):
+                reason = line[len(_wire.ERROR_PREFIX):].decode(errors="replace")
+                raise RecordingError(reason, path=str(self.path))
+            raise RecordingError(f"recording {self.path}: the writer process did not start "
+                                 f"(exit code {self._proc.returncode})", path=str(self.path))
+        self._running = True
+
+    def _command(self) -> list[str]:
+        cmd = [sys.executable, "-m", _wire.WRITER_MODULE, str(self.path)]
+        try:
+            mine = os.sched_getaffinity(0)
+            if mine != set(range(os.cpu_count() or 1)):  # the loop is pinned: keep the writer off its CPUs
+                cmd += ["--avoid-cpus", ",".join(map(str, sorted(mine)))]
+        except (AttributeError, OSError):
+            pass
+        return cmd
+
+    @staticmethod
+    def _env() -> dict[str, str]:
+        """The child's environment: ours, plus the directory this package came from on
+        ``PYTHONPATH`` when the child would not find it by itself (a source checkout)."""
+        env = dict(os.environ)
+        root = Path(__file__).resolve().parents[2]
+        given = [p for p in env.get("PYTHONPATH", "").split(os.pathsep) if p]
+        default = [*site.getsitepackages(), site.getusersitepackages()]
+        if any(_same_dir(root, p) for p in [*given, *default]):
+            return env
+        env["PYTHONPATH"] = os.pathsep.join([str(root), *given])
+        return env
+
+    def _read_line(self, timeout_s: float) -> bytes:
+        assert self._proc is not None and self._proc.stdout is not None
+        fd = self._proc.stdout.fileno()
+        deadline = time.monotonic() + timeout_s
+        buf = b""
+        while not buf.endswith(b"\n"):
+            left = deadline - time.monotonic()
+            if left <= 0 or not select.select([fd], [], [], left)[0]:
+                break
+            data = os.read(fd, 4096)
+            if not data:
+                break
+            buf += data
+        return buf.strip()
+
+    def _abort(self) -> None:
+        assert self._proc is not None
+        if self._fd >= 0:
+            os.close(self._fd)
+            self._fd = -1
+        try:
+            self._proc.wait(timeout=2.0)
+        except subprocess.TimeoutExpired:
+            self._proc.kill()
+            self._proc.wait()
+        if self._proc.stdout is not None:
+            self._proc.stdout.close()
+        self._closed = True
+
+    def __enter__(self) -> Recorder:
+        self.start()
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        self.close()
+
+    # --- the loop's calls ----------------------------------------------------------------
+
+    def frame(self, direction: str, timestamp_ns: int, arbitration_id: int, is_extended_id: bool, dlc: int,
+              data: bytes) -> None:
+        """A raw frame, ``direction`` ``"tx"`` or ``"rx"``, ``timestamp_ns`` ns since the Unix epoch.
+
+        ``data`` is copied (a ``bytearray``, as python-can's ``Message.data`` is, may change). Raises
+        :class:`ValueError` for another direction.
+        """
+        if direction == "tx":
+            tag = _TX
+        elif direction == "rx":
+            tag = _RX
+        else:
+            raise ValueError(f"direction must be 'tx' or 'rx', not {direction!r}")
+        self._batch.append((tag, timestamp_ns, arbitration_id, is_extended_id, dlc, bytes(data)))
+
+    def record(self, channel: str, timestamp_ns: int, message: dict[str, Any]) -> None:
+        """One JSON message on ``channel`` (e.g. ``/host/state``), ``timestamp_ns`` ns since the Unix epoch.
+
+        ``message`` is pickled at the next :meth:`flush_cycle`: keep it unchanged until then.
+        """
+        self._batch.append((_RECORD, timestamp_ns, channel, message))
+
+    def flush_cycle(self) -> None:
+        """Hand this cycle's records to the writer; never blocks, never raises.
+
+        One pickle of the batch and, normally, one ``write`` to the pipe. If the pipe is
+        full the batch waits in the local buffer; a batch that would take the buffer past
+        ``max_pending_bytes`` (or comes when the writer is gone, or cannot be pickled) is
+        dropped whole and counted.
+        """
+        batch = self._batch
+        try:
+            if batch:
+                self._batch = []
+                self._send(batch)
+            elif self._pending:
+                self._drain()
+        except Exception:  # a bug here must cost the recording, never the loop
+            self.internal_errors += 1
+
+    def _send(self, batch: list[tuple[Any, ...]]) -> None:
+        if not self._running or self._pending_bytes >= self.max_pending_bytes:
+            self._drop(len(batch))
+            return
+        try:
+            payload = _PICKLE(batch, 5)
+        except Exception:  # e.g. a message holding an object pickle cannot take
+            self._drop(len(batch))
+            return
+        buf = _LENGTH(len(payload)) + payload
+        if self._pending_bytes + len(buf) > self.max_pending_bytes:
+            self._drop(len(batch))
+        elif self._pending:  # keep the order: behind what waits
+            self._queue(memoryview(buf), len(batch))
+            self._drain()
+        else:
+            try:
+                n = os.write(self._fd, buf)
+            except BlockingIOError:
+                n = 0
+            except OSError:  # EPIPE: the writer is gone
+                self._drop(len(batch))
+                self._writer_lost()
+                return
+            if n == len(buf):
+                self.records_sent += len(batch)
+                self.batches_sent += 1
+            else:
+                self._queue(memoryview(buf)[n:], len(batch))
+
+    def _drop(self, records: int) -> None:
+        self.batches_dropped += 1
+        self.records_dropped += records
+
+    def _queue(self, view: memoryview, records: int) -> None:
+        self._pending.append([view, records])
+        self._pending_bytes += len(view)
+        if self._pending_bytes > self.max_pending_bytes_seen:
+            self.max_pending_bytes_seen = self._pending_bytes
+
+    def _drain(self) -> None:
+        """Write pending batches, oldest first, while the pipe takes them."""
+        pending = self._pending
+        while pending:
+            views = [pending[i][0] for i in range(min(WRITEV_MAX, len(pending)))]
+            try:
+                n = os.writev(self._fd, views)
+            except BlockingIOError:
+                return
+            except OSError:
+                self._writer_lost()
+                return
+            self._pending_bytes -= n
+            full = n < sum(len(v) for v in views)
+            while n:
+                head = pending[0]
+                if n >= len(head[0]):
+                    n -= len(head[0])
+                    pending.popleft()
+                    self.records_sent += head[1]
+                    self.batches_sent += 1
+                else:
+                    head[0] = head[0][n:]
+                    n = 0
+            if full:
+                return
+
+    def _writer_lost(self) -> None:
+        self._running = False
+        while self._pending:
+            self._drop(self._pending.popleft()[1])
+        self._pending_bytes = 0
+
+    @property
+    def pending_bytes(self) -> int:
+        """Bytes waiting in the local buffer for the pipe."""
+        return self._pending_bytes
+
+    @property
+    def running(self) -> bool:
+        """Started, not closed, and the writer not known to be gone."""
+        return self._running
+
+    # --- the end -------------------------------------------------------------------------
+
+    def close(self, timeout_s: float = 5.0) -> RecorderStats:
+        """Send the rest, end the stream, wait for the writer to finish the file.
+
+        Waits at most ``timeout_s`` in all; a writer still running then is sent SIGTERM
+        (it finishes the file), and SIGKILL if it does not exit within 2 s more. Never
+        raises; calling it again returns the same stats.
+        """
+        if self.stats is not None:
+            return self.stats
+        deadline = time.monotonic() + timeout_s
+        if self._proc is not None and not self._closed:
+            self.flush_cycle()
+            while self._pending and self._running:
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    break
+                select.select([], [self._fd], [], min(left, 0.1))
+                self.flush_cycle()
+            if self._pending:  # not sent by the deadline: those batches are lost
+                self._writer_lost()
+            self._running = False
+            if self._fd >= 0:
+                os.close(self._fd)
+                self._fd = -1
+            self._closed = True
+            self._reap(deadline)
+        elif self._batch:
+            self._drop(len(self._batch))
+            self._batch = []
+        self._closed = True
+        report = None
+        code = None
+        if self._proc is not None:
+            code = self._proc.returncode
+            report = self._report()
+        try:
+            size = self.path.stat().st_size
+        except OSError:
+            size = 0
+        self.stats = RecorderStats(
+            path=self.path, records_sent=self.records_sent, records_dropped=self.records_dropped,
+            batches_sent=self.batches_sent, batches_dropped=self.batches_dropped, writer_exit_code=code,
+            bytes_written=size, messages_written=report.get("messages") if report else None,
+            max_pending_bytes_seen=self.max_pending_bytes_seen, writer_report=report)
+        return self.stats
+
+    def _reap(self, deadline: float) -> None:
+        assert self._proc is not None
+        try:
+            self._proc.wait(timeout=max(0.0, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            self._proc.terminate()
+            try:
+                self._proc.wait(timeout=2.0)
+            except subprocess.TimeoutExpired:
+                self._proc.kill()
+                self._proc.wait()
+
+    def _report(self) -> dict[str, int] | None:
+        assert self._proc is not None
+        stdout = self._proc.stdout
+        if stdout is None or stdout.closed:
+            return None
+        try:
+            os.set_blocking(stdout.fileno(), False)
+            text = stdout.read() or b""
+        except OSError:
+            text = b""
+        finally:
+            stdout.close()
+        for line in reversed(text.splitlines()):
+            try:
+                report = json.loads(line)
+            except ValueError:
+                continue
+            if isinstance(report, dict):
+                return {k: int(v) for k, v in report.items() if k in _wire.REPORT_KEYS}
+        return None
+
+    @property
+    def writer_pid(self) -> int | None:
+        """The writer process's id (for tests and diagnostics)."""
+        return self._proc.pid if self._proc is not None else None
+
+
+def _same_dir(a: Path, b: str) -> bool:
+    try:
+        return a == Path(b).resolve()
+    except OSError:
+        return False
+
+
+def _write_all(fd: int, data: bytes, deadline: float) -> None:
+    """Write all of ``data`` to non-blocking ``fd`` by ``deadline`` (raises OSError if not)."""
+    view = memoryview(data)
+    while view:
+        left = deadline - time.monotonic()
+        if left <= 0:
+            raise TimeoutError("the writer does not read")
+        select.select([], [fd], [], left)
+        try:
+            view = view[os.write(fd, view):]
+        except BlockingIOError:
+            continue

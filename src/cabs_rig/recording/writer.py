@@ -1,0 +1,397 @@
+"""The recording's writer process: batches from stdin in, a finished MCAP file out.
+
+Run as ``python -m cabs_rig.recording.writer OUTPUT`` by
+:class:`~cabs_rig.recording.recorder.Recorder` (the wire format is in
+:mod:`cabs_rig.recording._wire`). It does everything the real-time loop must not: decodes
+the raw frames with the recording's DBC, JSON, schemas, compression and disk writes.
+
+- A chunk is ended, the file flushed and fsynced at least every ``--flush-interval``
+  seconds (default :data:`~cabs_rig.recording.layout.FLUSH_INTERVAL_S`), also when
+  little arrives, so a SIGKILL loses at most that much of what had reached the writer.
+- End of stdin (the loop closed the pipe, or died) and SIGTERM finish the file (summary,
+  indexes) and exit 0. SIGINT is ignored (and the recorder starts this process in its own
+  process group): a Ctrl-C meant for the loop must not cut the recording short.
+- It drops its real-time inheritance: normal scheduling policy, ``--nice``, and no CPU in
+  ``--avoid-cpus`` (the loop's), so it never competes with the loop for its core.
+
+Exit codes: 0 finished; 2 could not start (bad header, DBC or output path: the reason is
+the ``error: ...`` line on stdout); 9 internal error (the file is still finished if
+possible).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import pickle
+import select
+import signal
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import IO, Any
+
+import cantools.database
+from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, Writer
+
+from cabs_rig import __version__
+from cabs_rig.can.codec import Codec
+from cabs_rig.errors import CodecError, RigError
+from cabs_rig.recording import _wire, layout
+from cabs_rig.recording.channels import SignalsChannel, encode_json, frame_message, frame_schema, record_schema
+from cabs_rig.recording.errors import RecordingError
+
+__all__ = ["BatchCounts", "McapSink", "main", "process_batch", "run"]
+
+READ_SIZE = 256 * 1024  # bytes a read: small enough that a flush is never late by much
+HEADER_TIMEOUT_S = 30.0
+DEFAULT_CHUNK_SIZE = 4 << 20  # chunks end on the flush timer long before this, normally
+MAX_ERRORS_SHOWN = 5
+COMPRESSIONS = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
+
+
+def _codec_from_dbc(dbc: bytes) -> Codec:
+    try:
+        db = cantools.database.load_string(dbc.decode("utf-8"), database_format="dbc")
+    except (cantools.database.Error, UnicodeDecodeError, ValueError) as err:
+        raise RecordingError(f"cannot parse the recording's DBC: {err}") from err
+    if not isinstance(db, cantools.database.can.Database):
+        raise RecordingError("the recording's DBC is not a CAN database")
+    return Codec(db, source="recording DBC")
+
+
+class McapSink:
+    """The MCAP file of one recording: channels registered on first use, chunks flushed.
+
+    Opens ``path`` (overwriting it), writes the header, the ``cabs-rig`` metadata and the
+    attachments, and makes them reach the disk. Raises :class:`RecordingError` for a bad
+    DBC or an output that cannot be opened.
+    """
+
+    def __init__(self, path: str | Path, *, metadata: dict[str, str], attachments: Sequence[tuple[str, str, bytes]],
+                 dbc: bytes, chunk_size: int = DEFAULT_CHUNK_SIZE,
+                 compression: CompressionType = CompressionType.ZSTD) -> None:
+        if not hasattr(Writer, "flush"):
+            raise RecordingError("mcap >= 1.6 is needed: its Writer has no flush() to end a chunk")
+        self.codec = _codec_from_dbc(dbc)
+        self.path = Path(path)
+        try:
+            self._file: IO[bytes] = open(self.path, "wb")
+        except OSError as err:
+            raise RecordingError(f"cannot write {self.path}: {err.strerror or err}", path=str(self.path)) from err
+        self._writer = Writer(self._file, chunk_size=chunk_size, compression=compression)
+        self._writer.start(layout.PROFILE, f"cabs-rig/{__version__} {LIBRARY_IDENTIFIER}")
+        self._writer.add_metadata(layout.METADATA_NAME, dict(metadata))
+        now = time.time_ns()
+        for name, media_type, data in attachments:
+            self._writer.add_attachment(create_time=now, log_time=now, name=name, media_type=media_type,
+                                        data=bytes(data))
+        self._channel_ids: dict[str, int] = {}
+        self._signals: dict[int, SignalsChannel] = {}
+        self.messages = 0
+        self.frames = 0
+        self.records = 0
+        self.undecodable_frames = 0
+        self.chunks_flushed = 0
+        self._dirty = False
+        self._finished = False
+        self.flush(force=True)
+
+    def _channel(self, topic: str, schema: dict[str, Any]) -> int:
+        schema_id = self._writer.register_schema(name=layout.schema_name(topic), encoding=layout.SCHEMA_ENCODING,
+                                                 data=json.dumps(schema).encode())
+        channel_id = self._writer.register_channel(topic=topic, message_encoding=layout.MESSAGE_ENCODING,
+                                                   schema_id=schema_id)
+        self._channel_ids[topic] = channel_id
+        return channel_id
+
+    def _add(self, channel_id: int, timestamp_ns: int, data: bytes) -> None:
+        self._writer.add_message(channel_id=channel_id, log_time=timestamp_ns, data=data, publish_time=timestamp_ns)
+        self.messages += 1
+        self._dirty = True
+
+    def frame(self, topic: str, timestamp_ns: int, arbitration_id: int, is_extended_id: bool, dlc: int,
+              data: bytes) -> None:
+        """A raw frame on ``topic`` (``/can/tx`` or ``/can/rx``) and, if the DBC knows it, its signals."""
+        timestamp_ns = int(timestamp_ns)
+        mc = None if is_extended_id else self.codec.by_id.get(arbitration_id)
+        cid = self._channel_ids.get(topic) or self._channel(topic, frame_schema(topic))
+        self._add(cid, timestamp_ns, encode_json(frame_message(
+            timestamp_ns, arbitration_id, bool(is_extended_id), dlc, data, mc.name if mc else None)))
+        self.frames += 1
+        if mc is None:
+            return
+        try:
+            decoded = mc.decode(data)
+        except CodecError:  # a known id with the wrong length: the raw frame says it all
+            self.undecodable_frames += 1
+            return
+        sc = self._signals.get(arbitration_id)
+        if sc is None:
+            sc = self._signals[arbitration_id] = SignalsChannel(mc)
+        cid = self._channel_ids.get(sc.topic) or self._channel(sc.topic, sc.schema)
+        self._add(cid, timestamp_ns, encode_json(sc.message(decoded)))
+
+    def record(self, topic: str, timestamp_ns: int, message: Any) -> None:
+        """One JSON message on a channel of the loop's own (schema inferred on first use).
+
+        Raises :class:`RecordingError` for a topic of the raw or signals channels,
+        :class:`TypeError` for a message JSON cannot carry.
+        """
+        if topic in (layout.TOPIC_CAN_TX, layout.TOPIC_CAN_RX) or topic.startswith(layout.SIGNALS_PREFIX):
+            raise RecordingError(f"topic {topic} is reserved for CAN frames")
+        data = encode_json(message)
+        cid = self._channel_ids.get(topic) or self._channel(topic, record_schema(topic, message))
+        self._add(cid, int(timestamp_ns), data)
+        self.records += 1
+
+    def flush(self, *, force: bool = False) -> None:
+        """End the open chunk, write everything out and fsync; nothing if nothing is new."""
+        if self._finished or not (self._dirty or force):
+            return
+        self._writer.flush()
+        self._file.flush()
+        os.fsync(self._file.fileno())
+        if self._dirty:
+            self.chunks_flushed += 1
+        self._dirty = False
+
+    def finish(self) -> None:
+        """Write the summary and indexes and close the file (once; later calls do nothing)."""
+        if self._finished:
+            return
+        self._finished = True
+        try:
+            self._writer.finish()
+            self._file.flush()
+            os.fsync(self._file.fileno())
+        finally:
+            self._file.close()
+
+    @property
+    def channel_topics(self) -> list[str]:
+        return list(self._channel_ids)
+
+
+class _Batches:
+    """Length-prefixed pickle batches out of a file descriptor, without blocking past a timeout."""
+
+    def __init__(self, fd: int) -> None:
+        self.fd = fd
+        self._buf = bytearray()
+        self._poll = select.poll()
+        self._poll.register(fd, select.POLLIN | select.POLLHUP | select.POLLERR)
+        self.eof = False
+
+    def read(self, timeout_s: float) -> bool:
+        """Read what is there (waiting up to ``timeout_s``); False if nothing came."""
+        if not self._poll.poll(max(0.0, timeout_s) * 1000.0):
+            return False
+        data = os.read(self.fd, READ_SIZE)
+        if not data:
+            self.eof = True
+            return False
+        self._buf += data
+        return True
+
+    def take(self) -> list[bytes]:
+        """Every complete batch received so far (the pickled payloads)."""
+        buf, pos, out = self._buf, 0, []
+        size = _wire.LENGTH.size
+        while len(buf) - pos >= size:
+            (n,) = _wire.LENGTH.unpack_from(buf, pos)
+            if len(buf) - pos - size < n:
+                break
+            out.append(bytes(buf[pos + size:pos + size + n]))
+            pos += size + n
+        if pos:
+            del buf[:pos]
+        return out
+
+    @property
+    def leftover(self) -> int:
+        """Bytes of an incomplete batch (at EOF: what the loop did not finish sending)."""
+        return len(self._buf)
+
+
+class _Stop:
+    requested = False
+
+    @classmethod
+    def handler(cls, signum: int, frame: object) -> None:
+        cls.requested = True
+
+
+def _leave_the_loop_alone(avoid_cpus: set[int], nice: int) -> None:
+    # Inherited from the loop: a real-time policy and its CPU pinning. Drop both.
+    try:
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    except (AttributeError, OSError):
+        pass
+    if avoid_cpus:
+        try:
+            others = set(range(os.cpu_count() or 1)) - avoid_cpus
+            if others:
+                os.sched_setaffinity(0, others)
+        except (AttributeError, OSError):
+            pass  # e.g. a cpuset without those CPUs: stay where we are
+    if nice:
+        try:
+            os.nice(nice)
+        except OSError:
+            pass
+
+
+def _say(out: IO[bytes], line: bytes) -> None:
+    try:
+        out.write(line + b"\n")
+        out.flush()
+    except OSError:  # the loop is gone: nobody to tell
+        pass
+
+
+def _read_header(batches: _Batches) -> dict[str, Any]:
+    deadline = time.monotonic() + HEADER_TIMEOUT_S
+    while True:
+        got = batches.take()
+        if got:
+            break
+        if batches.eof or time.monotonic() > deadline:
+            raise RecordingError("no header from the recorder")
+        batches.read(deadline - time.monotonic())
+    try:
+        header = pickle.loads(got[0])
+    except Exception as err:
+        raise RecordingError(f"bad header from the recorder: {err}") from err
+    if not isinstance(header, dict):
+        raise RecordingError("bad header from the recorder")
+    if header.get("wire") != _wire.WIRE_VERSION:
+        raise RecordingError(f"recorder and writer differ in version (wire {header.get('wire')!r}, "
+                             f"expected {_wire.WIRE_VERSION})")
+    # A batch of records may have come in the same read as the header: keep it.
+    header["_rest"] = got[1:]
+    return header
+
+
+class BatchCounts:
+    """Batches written and lost, records lost; the first few errors go to stderr."""
+
+    def __init__(self) -> None:
+        self.batches = 0
+        self.bad_batches = 0
+        self.bad_records = 0
+        self._shown = 0
+
+    def error(self, what: str) -> None:
+        if self._shown < MAX_ERRORS_SHOWN:
+            self._shown += 1
+            more = " (further errors not shown)" if self._shown == MAX_ERRORS_SHOWN else ""
+            print(f"cabs-rig recorder: {what}{more}", file=sys.stderr, flush=True)
+
+
+def process_batch(sink: McapSink, payload: bytes, counts: BatchCounts) -> None:
+    """Write one pickled batch (see :mod:`cabs_rig.recording._wire`) to ``sink``; never raises."""
+    try:
+        batch = pickle.loads(payload)
+    except Exception as err:
+        counts.bad_batches += 1
+        counts.error(f"batch lost: cannot unpickle it ({err})")
+        return
+    counts.batches += 1
+    tx, rx, record = _wire.TX, _wire.RX, _wire.RECORD
+    for rec in batch:
+        try:
+            tag = rec[0]
+            if tag == tx:
+                sink.frame(layout.TOPIC_CAN_TX, *rec[1:])
+            elif tag == rx:
+                sink.frame(layout.TOPIC_CAN_RX, *rec[1:])
+            elif tag == record:
+                sink.record(rec[2], rec[1], rec[3])
+            else:
+                raise ValueError(f"unknown record tag {tag!r}")
+        except Exception as err:  # one bad record must not cost the recording
+            counts.bad_records += 1
+            counts.error(f"record lost: {type(err).__name__}: {err}")
+
+
+def run(batches: _Batches, sink: McapSink, counts: BatchCounts, flush_interval_s: float,
+        rest: Sequence[bytes] = ()) -> None:
+    """Write batches until EOF or SIGTERM, flushing every ``flush_interval_s``."""
+    for payload in rest:
+        process_batch(sink, payload, counts)
+    next_flush = time.monotonic() + flush_interval_s
+    while not batches.eof and not _Stop.requested:
+        if batches.read(next_flush - time.monotonic()):
+            for payload in batches.take():
+                process_batch(sink, payload, counts)
+        now = time.monotonic()
+        if now >= next_flush:
+            sink.flush()
+            next_flush = now + flush_interval_s
+    for payload in batches.take():
+        process_batch(sink, payload, counts)
+    if batches.eof and batches.leftover:
+        counts.bad_batches += 1
+        counts.error(f"last batch lost: the stream ended {batches.leftover} bytes into it")
+
+
+def _parse(argv: Sequence[str] | None) -> argparse.Namespace:
+    p = argparse.ArgumentParser(prog="python -m cabs_rig.recording.writer",
+                                description="Write a cabs-rig recording from the batches on stdin.")
+    p.add_argument("output", type=Path)
+    p.add_argument("--flush-interval", type=float, default=layout.FLUSH_INTERVAL_S,
+                   help="longest time between chunk ends, s (default %(default)s)")
+    p.add_argument("--chunk-size", type=int, default=DEFAULT_CHUNK_SIZE, help="bytes (default %(default)s)")
+    p.add_argument("--compression", choices=sorted(COMPRESSIONS), default="zstd")
+    p.add_argument("--avoid-cpus", default="", help="comma-separated CPUs to stay off (the loop's)")
+    p.add_argument("--nice", type=int, default=5)
+    return p.parse_args(argv)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = _parse(argv)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, _Stop.handler)
+    _leave_the_loop_alone({int(c) for c in args.avoid_cpus.split(",") if c.strip()}, args.nice)
+    out = sys.stdout.buffer
+    batches = _Batches(sys.stdin.fileno())
+    try:
+        header = _read_header(batches)
+        sink = McapSink(args.output, metadata=header["metadata"], attachments=header["attachments"],
+                        dbc=header["dbc"], chunk_size=args.chunk_size, compression=COMPRESSIONS[args.compression])
+    except RigError as err:
+        _say(out, _wire.ERROR_PREFIX + str(err).encode())
+        return 2
+    except Exception as err:  # a header that is not what the recorder sends
+        _say(out, _wire.ERROR_PREFIX + f"bad header from the recorder: {type(err).__name__}: {err}".encode())
+        return 2
+    _say(out, _wire.READY)
+    counts = BatchCounts()
+    code = 0
+    try:
+        run(batches, sink, counts, args.flush_interval, header["_rest"])
+    except Exception as err:
+        counts.error(f"internal error: {type(err).__name__}: {err}")
+        code = 9
+    finally:
+        try:
+            sink.finish()
+        except Exception as err:
+            counts.error(f"cannot finish {sink.path}: {type(err).__name__}: {err}")
+            code = 9
+    try:
+        size = sink.path.stat().st_size
+    except OSError:
+        size = -1
+    report = {"messages": sink.messages, "frames": sink.frames, "records": sink.records,
+              "batches": counts.batches, "bad_batches": counts.bad_batches, "bad_records": counts.bad_records,
+              "undecodable_frames": sink.undecodable_frames, "chunks_flushed": sink.chunks_flushed, "bytes": size}
+    _say(out, json.dumps(report).encode())
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())
