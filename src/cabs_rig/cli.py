@@ -11,7 +11,9 @@ import argparse
 import itertools
 import json
 import math
+import os
 import sys
+import time
 from pathlib import Path
 from typing import Any, Sequence
 
@@ -222,9 +224,39 @@ def cmd_run(args: argparse.Namespace) -> int:
     embed = args.prototype == "embedded" or (args.prototype is None and args.interface in (None, "virtual"))
     if faults and not embed:
         raise UsageError("--fault needs the embedded prototype (give faults to 'cabs-rig prototype' instead)")
-    res = run_hil(cfg, bus_args=args, embed_prototype=embed, faults=faults, realtime=args.realtime,
-                  status=sys.stderr)
+    from .recording.layout import ATTACHMENT_CONFIG, ATTACHMENT_DBC, make_metadata
+    from .recording.recorder import Recorder
+    from .can.codec import default_dbc_path
+
+    out = Path(args.output) if args.output else Path("runs") / (time.strftime("%Y%m%dT%H%M%SZ", time.gmtime()) + ".mcap")
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise UsageError(f"cannot create {out.parent}: {err.strerror or err}") from err
+    iface = args.interface or "virtual"
+    meta = make_metadata(config_hash=cfg.hash(), interface=f"{iface}:{args.channel or 'cabs-rig'}",
+                         start_time_ns=time.time_ns(), test_id=args.test_id, unit_serial=args.unit_serial,
+                         operator=args.operator, extra={"prototype": "embedded" if embed else "none",
+                                                        "faults": " ".join(str(f) for f in faults)})
+    dbc = default_dbc_path().read_bytes()
+    rec = Recorder(out, metadata=meta, dbc=dbc, attachments=[
+        (ATTACHMENT_CONFIG, "application/yaml", yaml.safe_dump(cfg.data, sort_keys=False).encode()),
+        (ATTACHMENT_DBC, "text/plain", dbc)])
+    rec.start()
+    try:
+        res = run_hil(cfg, bus_args=args, embed_prototype=embed, faults=faults, realtime=args.realtime,
+                      status=sys.stderr, recorder=rec)
+    finally:
+        writer_cpu = _process_cpu_s(rec.writer_pid)
+        stats = rec.close()
     s = res.summary
+    s["recording"] = {"path": str(out), "records_sent": stats.records_sent, "records_dropped": stats.records_dropped,
+                      "batches_dropped": stats.batches_dropped, "writer_exit_code": stats.writer_exit_code,
+                      "writer_cpu_s": writer_cpu,
+                      "writer_cpu_share": (writer_cpu / s["loop"]["wall_s"]) if writer_cpu is not None
+                      and s["loop"]["wall_s"] else None}
+    if stats.records_dropped:
+        print(f"warning: recording dropped {stats.records_dropped} records (writer too slow)", file=sys.stderr)
     if args.json:
         _print_json(s)
     else:
@@ -234,9 +266,31 @@ def cmd_run(args: argparse.Namespace) -> int:
               f"lateness p50 {lp['lateness_p50_us']:.0f} us, p99 {lp['lateness_p99_us']:.0f} us, "
               f"max {lp['lateness_max_us']:.0f} us")
         print(f"  ended              {s['exit_reason']}" + (f": {s['exit_text']}" if s["exit_text"] else ""))
+        print(f"  recording          {out}")
     if res.exit_code:
         print(f"error: {s['exit_text'] or s['exit_reason']}", file=sys.stderr)
     return res.exit_code
+
+
+def _process_cpu_s(pid: int | None) -> float | None:
+    """CPU seconds a live process has used (Linux /proc), or None."""
+    if not pid:
+        return None
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    except (OSError, IndexError, ValueError):
+        return None
+
+
+def cmd_recover(args: argparse.Namespace) -> int:
+    from .recording.recover import recover
+
+    src = Path(args.file)
+    dst = Path(args.output) if args.output else src.with_name(src.stem + ".recovered.mcap")
+    report = recover(src, dst)
+    print(report.summary())
+    return EXIT_OK
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -273,7 +327,16 @@ def build_parser() -> argparse.ArgumentParser:
                    help="inject a fault in the embedded prototype")
     p.add_argument("--realtime", action="store_true", help="ask for SCHED_FIFO and locked memory")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    p.add_argument("-o", "--output", metavar="FILE.mcap", help="recording (default runs/<UTC time>.mcap)")
+    p.add_argument("--test-id", help="test id, recorded in the metadata")
+    p.add_argument("--unit-serial", help="serial number of the unit under test, recorded")
+    p.add_argument("--operator", help="who ran the test, recorded")
     p.set_defaults(func=cmd_run)
+
+    p = sub.add_parser("recover", help="write a readable copy of a damaged (killed) recording")
+    p.add_argument("file", metavar="FILE")
+    p.add_argument("-o", "--output", metavar="OUT.mcap", help="default FILE.recovered.mcap")
+    p.set_defaults(func=cmd_recover)
 
     p = sub.add_parser("prototype", help="the simulated prototype as a CAN node (the rig's hardware side)")
     _add_config_args(p)
