@@ -1,11 +1,14 @@
-"""Shared fixtures: the packaged config, the paper's studies (run once), a thread-leak guard."""
+"""Shared fixtures: the packaged config, the paper's studies (run once), the leak guard."""
 
 from __future__ import annotations
 
+import os
 import threading
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+from can.interfaces import virtual
 
 from cabs_rig import config
 from cabs_rig.findings import Studies, run_studies
@@ -24,13 +27,45 @@ def studies(base: config.Config) -> Studies:
     return run_studies(base)
 
 
+def child_pids() -> set[int]:
+    """Processes whose parent is this one (zombies too: a child not reaped is a leak)."""
+    me = os.getpid()
+    out = set()
+    for entry in os.listdir("/proc"):
+        if not entry.isdigit():
+            continue
+        try:
+            with open(f"/proc/{entry}/stat", "rb") as f:
+                stat = f.read()
+        except OSError:
+            continue
+        # "pid (comm) state ppid ...": comm may hold spaces and parentheses
+        fields = stat[stat.rfind(b")") + 2:].split()
+        if int(fields[1]) == me:
+            out.add(int(entry))
+    return out
+
+
 @pytest.fixture(autouse=True)
-def no_leaked_threads():
-    """Fail a test that leaves a thread running (numba's pool threads are not Python threads)."""
-    before = set(threading.enumerate())
+def no_leaks() -> Iterator[None]:
+    """Fail a test that leaves a virtual CAN bus open, a thread running or a child process
+    unreaped (numba's pool threads are not Python threads).
+
+    python-can keeps every open virtual bus in ``virtual.channels`` until ``shutdown()``
+    (its own test suite checks the same).
+    """
+    threads_before = set(threading.enumerate())
+    with virtual.channels_lock:
+        channels_before = {k: len(v) for k, v in virtual.channels.items()}
+    children_before = child_pids()
     yield
-    leaked = [t for t in threading.enumerate() if t not in before and t.is_alive()]
-    for t in leaked:
-        t.join(timeout=1.0)
-    leaked = [t for t in leaked if t.is_alive()]
-    assert not leaked, f"test leaked threads: {leaked}"
+    with virtual.channels_lock:
+        channels_after = {k: len(v) for k, v in virtual.channels.items()}
+    new_threads = [t for t in threading.enumerate() if t not in threads_before]
+    for t in new_threads:
+        t.join(timeout=1.0)  # one that is just finishing is not a leak
+    leaked_threads = [t for t in new_threads if t.is_alive()]
+    leaked_children = child_pids() - children_before
+    assert channels_after == channels_before, f"virtual CAN bus left open: {channels_after}"
+    assert not leaked_threads, f"thread left running: {leaked_threads}"
+    assert not leaked_children, f"child processes left: {sorted(leaked_children)}"
