@@ -346,6 +346,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--duration", type=float, default=None, metavar="S", help="stop after S seconds")
     p.set_defaults(func=cmd_prototype)
 
+    try:
+        from .logtools import add_commands as _add_log_commands
+    except ImportError:  # not there yet in this checkout
+        _add_log_commands = None
+    if _add_log_commands is not None:
+        _add_log_commands(sub, _add_config_args)
+
     p = sub.add_parser("paper", help="reproduce the paper's figures 5-10 and check its findings")
     _add_config_args(p)
     p.add_argument("--out", required=True, metavar="DIR", help="folder for the PNGs and findings.md")

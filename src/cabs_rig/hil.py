@@ -146,6 +146,8 @@ def run_hil(cfg: Config, *, bus_args: Any = None, embed_prototype: bool = True, 
         proto = None
         if pbus is not None:
             proto = Prototype(prototype_cfg or cfg, pbus, codec=codec, faults=faults or [])
+            # a simulated rig needs no sub-millisecond punctuality: it sleeps, it does not spin
+            proto.spin_ns = 0
             # half a host period after the host: the rig applies the command the host just
             # sent and its reply is waiting at the host's next cycle; the two never collide
             sched.add(proto, offset_ns=host.period_ns // 2)

@@ -63,7 +63,9 @@ class FakeClock:
 
 
 class Node(Protocol):
-    """A periodic participant: ``cycle`` runs once per period at its deadline."""
+    """A periodic participant: ``cycle`` runs once per period at its deadline. A node may
+    carry its own ``spin_ns`` (how long to spin before its deadline) instead of the
+    scheduler's."""
 
     name: str
     period_ns: int
@@ -129,12 +131,12 @@ class Scheduler:
     def stop(self) -> None:
         self._stop = True
 
-    def _wait_until(self, deadline_ns: int) -> int:
+    def _wait_until(self, deadline_ns: int, spin_ns: int) -> int:
         clock = self.clock
         now = clock.now_ns()
         remaining = deadline_ns - now
-        if remaining > self.spin_ns:
-            clock.sleep((remaining - self.spin_ns) / 1e9)
+        if remaining > spin_ns:
+            clock.sleep((remaining - spin_ns) / 1e9)
             now = clock.now_ns()
         while now < deadline_ns:
             if isinstance(clock, FakeClock):
@@ -151,7 +153,8 @@ class Scheduler:
             e.next_ns += self.start_ns
         while not self._stop and not (should_stop is not None and should_stop()):
             e = min(self._entries, key=lambda en: en.next_ns)
-            now = self._wait_until(e.next_ns)
+            spin = getattr(e.node, "spin_ns", None)
+            now = self._wait_until(e.next_ns, self.spin_ns if spin is None else spin)
             period = e.node.period_ns
             late = now - e.next_ns
             t = e.timing
