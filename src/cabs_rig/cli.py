@@ -283,6 +283,55 @@ def _process_cpu_s(pid: int | None) -> float | None:
         return None
 
 
+def cmd_replay(args: argparse.Namespace) -> int:
+    from .errors import CheckFailed
+    from .replay import against_model, replay, what_if
+
+    if args.bus:
+        from .logtools import playback
+
+        if args.interface not in (None, "virtual") and not args.arm:
+            raise UsageError(f"interface {args.interface!r}: frames played to the rig move it: add --arm")
+        rep = playback(args.file, args)
+        _print_json(rep) if args.json else print(json.dumps(rep, indent=2))
+        return EXIT_OK
+    if args.sets:
+        rep = what_if(args.file, args.sets)
+        if args.json:
+            _print_json(rep)
+        else:
+            print(f"what-if {' '.join(args.sets)} on the recorded lever force ({rep['recorded_lever_points']} points):")
+            for k, d in rep["difference"].items():
+                a = rep["as_recorded"][k]
+                b = rep["with_change"][k]
+                print(f"  {k:22s} {_fmt(a):>10s} -> {_fmt(b):>10s}  ({'+' if (d or 0) >= 0 else ''}{_fmt(d)})")
+            print(f"  {'wheel_locked':22s} {rep['wheel_locked']['as_recorded']} -> {rep['wheel_locked']['with_change']}")
+        return EXIT_OK
+    if args.against_model:
+        rep = against_model(args.file, plot=args.plot)
+        if args.json:
+            _print_json(rep)
+        else:
+            print(f"rig against the model, {rep['pairs']} command/measurement pairs:")
+            for sig, v in rep["signals"].items():
+                print(f"  {sig:20s} rms {_fmt(v['rms']):>10s}  worst {_fmt(v['worst']):>10s} at {_fmt(v['worst_at_s'])} s")
+        return EXIT_OK
+    s = replay(args.file, tolerance=args.tolerance)
+    for w in s["warnings"]:
+        print(f"warning: {w}", file=sys.stderr)
+    if args.json:
+        _print_json(s)
+    else:
+        print(f"replayed {s['cycles']} cycles: " + ("bit-exact" if s["bit_exact"] else "DIVERGED"))
+        for k, v in sorted(s["divergence"].items()):
+            if v:
+                first = s["divergence_first_s"].get(k)
+                print(f"  {k:36s} largest {v:.6g}" + (f", first past {s['tolerance']:g} at {first:.3f} s" if first is not None else ""))
+    if s["divergence_first_s"]:
+        raise CheckFailed(f"replay diverged from the recording in {len(s['divergence_first_s'])} signals")
+    return EXIT_OK
+
+
 def cmd_recover(args: argparse.Namespace) -> int:
     from .recording.recover import recover
 
@@ -332,6 +381,26 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--unit-serial", help="serial number of the unit under test, recorded")
     p.add_argument("--operator", help="who ran the test, recorded")
     p.set_defaults(func=cmd_run)
+
+    p = sub.add_parser("replay", help="re-run the host side from a recording and compare")
+    p.add_argument("file", metavar="LOG.mcap")
+    p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    p.add_argument("--tolerance", type=float, default=1e-9, help="divergence tolerance (default 1e-9)")
+    p.add_argument("--against-model", action="store_true", help="the rig side of the model on the recorded commands")
+    p.add_argument("--plot", metavar="FILE.png", help="with --against-model: measured against modelled")
+    p.add_argument("--set", dest="sets", metavar="KEY=VALUE", action="extend", nargs="+", default=[],
+                   help="a what-if: re-run the stop with the model on both sides and this change")
+    p.add_argument("--bus", action="store_true", help="put the recorded frames back on a bus")
+    add_bus_arguments(p)
+    try:
+        from .logtools import add_playback_arguments
+    except ImportError:
+        add_playback_arguments = None
+    if add_playback_arguments is not None:
+        add_playback_arguments(p)
+    else:
+        p.add_argument("--arm", action="store_true")
+    p.set_defaults(func=cmd_replay)
 
     p = sub.add_parser("recover", help="write a readable copy of a damaged (killed) recording")
     p.add_argument("file", metavar="FILE")

@@ -121,14 +121,14 @@ class Host:
 
     name = "host"
 
-    def __init__(self, cfg: Config, bus: can.BusABC | None, *, codec: Codec | None = None,
+    def __init__(self, cfg: Config, bus: can.BusABC | None, *, codec: Codec | None = None, dbc_path: Any = None,
                  epoch_ns: Callable[[int], int] = lambda t: t,
                  record: Callable[[str, int, dict[str, Any]], None] | None = None,
                  on_frame: Callable[[str, int, can.Message], None] | None = None,
                  timing: Any = None) -> None:
         self.cfg = cfg
         self.bus = bus
-        self.codec = codec or load_codec()
+        self.codec = codec or load_codec(dbc_path)
         self.epoch_ns = epoch_ns
         self.record = record
         self.on_frame = on_frame
@@ -150,7 +150,7 @@ class Host:
         self.v0 = cfg.get("test.initial_speed_kmh") * KMH
         self.expect_system = int(BrakeSystem[cfg.get("system").upper()])
         self.expect_config_hash = int(lp["expect_config_hash"]) if lp["expect_config_hash"] is not None else cfg.rig_hash()
-        self.expect_dbc_hash = dbc_hash()
+        self.expect_dbc_hash = dbc_hash(dbc_path)
         self.meas_rx = E2EReceiver(max_counter_delta=int(lp["max_counter_delta"]))
         self.other_rx = {m: E2EReceiver(max_counter_delta=int(lp["max_counter_delta"]))
                          for m in ("RigStatus", "RigInfo")}

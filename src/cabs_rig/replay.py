@@ -1,0 +1,330 @@
+"""``cabs-rig replay log.mcap``: the host side re-run from a recording.
+
+- Default: the recording's own config and DBC (its attachments, not today's files), its
+  ``/host/input`` fed step by step into the same :class:`~cabs_rig.host.Host` model and
+  supervisor; the recomputed states (``/host/state``) and commands (the ``HostCommand``
+  frames on ``/can/tx``, re-encoded byte for byte) are compared with the recorded ones,
+  and every input's measurement with the ``RigMeasurement`` frame it came from. A log made
+  by the same version replays bit-exact.
+- ``--against-model``: the rig side of the model run on the recorded commands, compared per
+  measured signal with what the rig reported.
+- ``--set KEY=VALUE``: a what-if, the stop re-run with the model on both sides, driven by
+  the recorded lever force, with the change applied.
+"""
+
+from __future__ import annotations
+
+import math
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from . import config as config_mod
+from .can.codec import load_codec
+from .errors import UsageError
+from .host import Host, HostInput
+from .recording.reader import RecordingError, open_recording
+
+STATE_FIELDS_NUM = ("mode", "lever_force_cmd_n", "vehicle_speed_m_s", "distance_m", "skid_ratio",
+                    "wheel_speed_rad_s", "tyre_force_n", "e2e_streak")
+STATE_FIELDS_STR = ("phase",)
+
+
+@dataclass
+class Divergence:
+    """Largest absolute difference per signal and when it first exceeded the tolerance."""
+
+    tolerance: float
+    largest: dict[str, float] = field(default_factory=dict)
+    first_s: dict[str, float] = field(default_factory=dict)
+    count: dict[str, int] = field(default_factory=dict)
+
+    def add(self, name: str, diff: float, t_s: float) -> None:
+        if diff > self.largest.get(name, 0.0) or name not in self.largest:
+            self.largest[name] = max(diff, self.largest.get(name, 0.0))
+        if diff > self.tolerance:
+            self.count[name] = self.count.get(name, 0) + 1
+            self.first_s.setdefault(name, t_s)
+
+    @property
+    def exceeded(self) -> bool:
+        return bool(self.first_s)
+
+
+class Loaded:
+    """A recording with its config and codec taken from its attachments."""
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+        self.rec = open_recording(self.path)
+        raw_cfg = self.rec.attachment("config.yaml")
+        raw_dbc = self.rec.attachment("cabs_rig.dbc")
+        if raw_cfg is None:
+            raise RecordingError(f"{self.path}: no config.yaml attachment: not a cabs-rig run recording")
+        if raw_dbc is None:
+            raise RecordingError(f"{self.path}: no cabs_rig.dbc attachment: cannot decode its frames")
+        try:
+            tree = yaml.safe_load(raw_cfg)
+        except yaml.YAMLError as err:
+            raise RecordingError(f"{self.path}: its config.yaml attachment is not valid YAML") from err
+        self.cfg = config_mod.validate(tree, f"{self.path}:config.yaml")
+        self._tmp = tempfile.NamedTemporaryFile(prefix="cabs-rig-", suffix=".dbc", delete=False)
+        self._tmp.write(raw_dbc)
+        self._tmp.close()
+        self.dbc_path = Path(self._tmp.name)
+        self.codec = load_codec(self.dbc_path)
+        self.warnings: list[str] = []
+        if self.rec.truncated:
+            self.warnings.append(f"{self.path} is truncated (a killed recording?): replayed up to the damage")
+
+    def close(self) -> None:
+        self.dbc_path.unlink(missing_ok=True)
+
+    def __enter__(self) -> "Loaded":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def messages(self, topics: list[str]):
+        return self.rec.messages(topics)
+
+
+def _host_input(msg: dict[str, Any]) -> HostInput:
+    fields = HostInput.__dataclass_fields__
+    try:
+        return HostInput(**{k: v for k, v in msg.items() if k in fields})
+    except TypeError as err:
+        raise RecordingError(f"/host/input message does not fit this version's host input: {err}") from err
+
+
+def replay(path: str | Path, tolerance: float = 1e-9) -> dict[str, Any]:
+    """Re-run the host from ``/host/input``; returns the summary with ``divergence``."""
+    with Loaded(path) as ld:
+        host = Host(ld.cfg, None, codec=ld.codec, dbc_path=ld.dbc_path, epoch_ns=lambda t: t)
+        div = Divergence(tolerance)
+        want = ("/host/input", "/host/state", "/can/tx", "/can/rx")
+        hc_id = ld.codec.message("HostCommand").frame_id
+        rm_id = ld.codec.message("RigMeasurement").frame_id
+        hc = ld.codec.message("HostCommand")
+        rm = ld.codec.message("RigMeasurement")
+        pending_state: dict[int, dict[str, Any]] = {}
+        recomputed: dict[int, dict[str, Any]] = {}
+        tx_by_time: dict[int, bytes] = {}
+        recomputed_tx: dict[int, tuple[int, bytes]] = {}
+        last_meas: dict[int, dict[str, float]] = {}
+        t0 = None
+        cycles = 0
+        for topic, t, msg in ld.messages(list(want)):
+            if t0 is None:
+                t0 = t
+            if topic == "/host/input":
+                inp = _host_input(msg)
+                if inp.meas_new:
+                    frame = last_meas.get(inp.meas_counter)
+                    if frame is None:
+                        div.add("rx:RigMeasurement (frame missing)", 1.0, (t - t0) / 1e9)
+                    else:
+                        for k in ("wheel_speed_rad_s", "tyre_force_n", "pressure1_bar", "pressure2_bar"):
+                            div.add(f"rx:RigMeasurement.{k}", abs(frame.get(k, math.nan) - getattr(inp, k)),
+                                    (t - t0) / 1e9)
+                    last_meas.clear()
+                out = host.step(inp)
+                host.last_output = out
+                recomputed[inp.k] = host.state_message(inp)
+                c = (host.tx_counters["HostCommand"] + 1) % 15
+                host.tx_counters["HostCommand"] = c
+                data = hc.encode({"mode": out.mode, "lever_force_cmd_n": out.lever_force_cmd_n,
+                                  "vehicle_speed_m_s": min(out.vehicle_speed_m_s, 40.0)}, c)
+                recomputed_tx[t] = (inp.k, data)
+                cycles += 1
+            elif topic == "/host/state":
+                pending_state[msg["k"]] = msg
+            elif topic == "/can/tx" and msg["arbitration_id"] == hc_id:
+                tx_by_time[t] = bytes.fromhex(msg["data"])
+            elif topic == "/can/rx" and msg["arbitration_id"] == rm_id:
+                d = rm.decode(bytes.fromhex(msg["data"]))
+                last_meas[d.counter] = d.values
+            # compare states as soon as both sides are there
+            for k in [k for k in pending_state if k in recomputed]:
+                a, b = recomputed.pop(k), pending_state.pop(k)
+                ts = (t - t0) / 1e9
+                for f in STATE_FIELDS_NUM:
+                    va, vb = a.get(f), b.get(f)
+                    if va is None or vb is None:
+                        if (va is None) != (vb is None):
+                            div.add(f"state.{f}", math.inf, ts)
+                        continue
+                    div.add(f"state.{f}", abs(float(va) - float(vb)), ts)
+                for f in STATE_FIELDS_STR:
+                    div.add(f"state.{f}", 0.0 if a.get(f) == b.get(f) else 1.0, ts)
+        for t, (k, data) in recomputed_tx.items():
+            rec = tx_by_time.get(t)
+            if rec is None:
+                continue  # the send failed when recorded: nothing on /can/tx (recorded as an event)
+            diff = 0.0 if rec == data else float(max(abs(x - y) for x, y in zip(rec, data)) or 1)
+            div.add("tx:HostCommand bytes", diff, (t - (t0 or t)) / 1e9)
+        summary = host.summary()
+        summary["divergence"] = dict(div.largest)
+        summary["divergence_first_s"] = dict(div.first_s)
+        summary["divergence_count"] = dict(div.count)
+        summary["tolerance"] = tolerance
+        summary["bit_exact"] = not div.exceeded and all(v == 0.0 for v in div.largest.values())
+        summary["cycles"] = cycles
+        summary["warnings"] = ld.warnings
+        return summary
+
+
+MODEL_SIGNALS = ("wheel_speed_rad_s", "pressure1_bar", "pressure2_bar", "tyre_force_n", "cbd_temp_c")
+
+
+class _Feed:
+    """A stand-in bus for the model's prototype: hands it the recorded host frames of one
+    cycle, keeps what it sends."""
+
+    def __init__(self) -> None:
+        self.inbox: list[Any] = []
+        self.sent: list[Any] = []
+
+    def recv(self, timeout: float = 0.0):
+        return self.inbox.pop(0) if self.inbox else None
+
+    def send(self, msg, timeout: float | None = None) -> None:
+        self.sent.append(msg)
+
+
+def against_model(path: str | Path, plot: str | Path | None = None) -> dict[str, Any]:
+    """The rig side of the model on the recorded commands vs what the rig measured."""
+    import can
+
+    from .prototype import Prototype
+
+    with Loaded(path) as ld:
+        noise0 = [f"rig.noise.{k}=0" for k in ld.cfg.data["rig"]["noise"]]
+        cfg = config_mod.apply_sets(ld.cfg, noise0)
+        feed = _Feed()
+        proto = Prototype(cfg, feed, codec=ld.codec)  # type: ignore[arg-type]
+        hc_id = ld.codec.message("HostCommand").frame_id
+        rm = ld.codec.message("RigMeasurement")
+        st = ld.codec.message("RigStatus")
+        model: dict[int, dict[str, float]] = {}  # by the index of the command applied
+        measured: dict[int, dict[str, float]] = {}
+        t_of: dict[int, float] = {}
+        cmd_index: dict[int, int] = {}  # host counter -> newest command index with it
+        n_cmd = 0
+        t0 = None
+        period = proto.period_ns
+        last_temp_model = math.nan
+        last_temp_meas = math.nan
+        for topic, t, msg in ld.messages(["/can/tx", "/can/rx"]):
+            if t0 is None:
+                t0 = t
+            data = bytes.fromhex(msg["data"])
+            frame = can.Message(arbitration_id=msg["arbitration_id"], data=data, is_extended_id=msg["is_extended_id"])
+            if topic == "/can/tx":
+                feed.inbox.append(frame)
+                if msg["arbitration_id"] == hc_id:
+                    # one host cycle: the model rig applies it, as the real one did
+                    proto.cycle(n_cmd, t - t0, t - t0)
+                    counter = data[1] & 0x0F
+                    cmd_index[counter] = n_cmd
+                    t_of[n_cmd] = (t - t0) / 1e9
+                    for sm in feed.sent:
+                        if sm.arbitration_id == rm.frame_id:
+                            d = rm.decode(bytes(sm.data))
+                            applied = d.values.get("host_counter_applied")
+                            if applied is not None and int(applied) in cmd_index:
+                                j = cmd_index[int(applied)]
+                                model[j] = {**d.values, "cbd_temp_c": last_temp_model}
+                        elif sm.arbitration_id == st.frame_id:
+                            last_temp_model = st.decode(bytes(sm.data)).values.get("cbd_temp_c", math.nan)
+                    feed.sent.clear()
+                    n_cmd += 1
+            elif msg["arbitration_id"] == rm.frame_id:
+                d = rm.decode(data)
+                applied = d.values.get("host_counter_applied")
+                if applied is not None and int(applied) in cmd_index:
+                    j = cmd_index[int(applied)]
+                    measured.setdefault(j, {**d.values, "cbd_temp_c": last_temp_meas})
+            elif msg["arbitration_id"] == st.frame_id:
+                last_temp_meas = st.decode(data).values.get("cbd_temp_c", math.nan)
+        common = sorted(set(model) & set(measured))
+        if not common:
+            raise RecordingError(f"{ld.path}: no measurement could be paired with a command")
+        report: dict[str, Any] = {"pairs": len(common), "signals": {}}
+        series = {}
+        for sig in MODEL_SIGNALS:
+            a = np.array([model[j].get(sig, math.nan) for j in common], dtype=float)
+            b = np.array([measured[j].get(sig, math.nan) for j in common], dtype=float)
+            ok = np.isfinite(a) & np.isfinite(b)
+            if not ok.any():
+                report["signals"][sig] = {"rms": None, "worst": None, "worst_at_s": None}
+                continue
+            e = b[ok] - a[ok]
+            i = int(np.argmax(np.abs(e)))
+            times = np.array([t_of[j] for j in common])[ok]
+            report["signals"][sig] = {"rms": float(np.sqrt(np.mean(e * e))), "worst": float(e[i]),
+                                      "worst_at_s": float(times[i])}
+            series[sig] = (times, a[ok], b[ok])
+        report["period_s"] = period / 1e9
+        if plot:
+            _plot_against(plot, series, ld.path.name)
+        return report
+
+
+def _plot_against(path: str | Path, series: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]], title: str) -> None:
+    from .report import _pyplot, save_figure
+
+    plt = _pyplot()
+    fig, ax = plt.subplots(len(series), 1, figsize=(8, 2.2 * len(series)), sharex=True)
+    for a, (sig, (t, model, meas)) in zip(np.atleast_1d(ax), series.items()):
+        a.plot(t, meas, lw=0.8, label="measured")
+        a.plot(t, model, lw=0.8, ls="--", label="model")
+        a.set_ylabel(sig)
+        a.legend(fontsize=7)
+    np.atleast_1d(ax)[-1].set_xlabel("time (s)")
+    fig.suptitle(f"{title}: rig against the model")
+    fig.tight_layout()
+    save_figure(fig, path)
+
+
+def what_if(path: str | Path, sets: list[str]) -> dict[str, Any]:
+    """Re-run the stop with the model on both sides, the recorded lever force, ``sets`` applied."""
+    from .sim import simulate
+
+    with Loaded(path) as ld:
+        t_run0 = None
+        pts: list[tuple[float, float]] = []
+        last = None
+        for _, t, m in ld.messages(["/host/state"]):
+            if m.get("phase") == "running":
+                if t_run0 is None:
+                    t_run0 = t
+                f = float(m.get("lever_force_cmd_n") or 0.0)
+                if last is None or abs(f - last) > 0.5 or not pts:
+                    pts.append(((t - t_run0) / 1e9, f))
+                    last = f
+        if t_run0 is None:
+            raise RecordingError(f"{ld.path}: the recording never reached the running phase: nothing to re-run")
+        table = [{"t_s": round(t, 6), "lever_force_n": round(f, 3), "ramp_s": 0.0} for t, f in pts[1:]]
+        base = config_mod.apply_sets(ld.cfg, ["test.rise_time_s=0", f"test.lever_force_n={pts[0][1]}"])
+        tree = base.data
+        tree["test"]["lever_profile"] = table
+        base = config_mod.validate(tree, f"{ld.path}:config.yaml (recorded lever force)")
+        recorded = simulate(base, history=False).summary
+        try:
+            changed_cfg = config_mod.apply_sets(base, sets)
+        except UsageError:
+            raise
+        changed = simulate(changed_cfg, history=False).summary
+        diff = {}
+        for k in ("stop_time_s", "stop_distance_m", "peak_skid_ratio", "max_brake_torque_nm", "mean_decel_m_s2"):
+            a, b = recorded.get(k), changed.get(k)
+            diff[k] = None if a is None or b is None else b - a
+        return {"what_if": sets, "recorded_lever_points": len(pts), "as_recorded": recorded, "with_change": changed,
+                "difference": diff, "wheel_locked": {"as_recorded": recorded["wheel_locked"],
+                                                     "with_change": changed["wheel_locked"]}}
