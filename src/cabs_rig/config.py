@@ -56,7 +56,7 @@ SPEC: dict[str, Key] = {
     "vehicle.gravity_m_s2": _pos(),
     "vehicle.braked_wheel_load_share": Key("float", 0.0, 1.0, lo_open=True),
     "flywheel.radius_m": _pos(),
-    "flywheel.inertia_kg_m2": _pos(),
+    "flywheel.inertia_kg_m2": Key("float", 0.0, INF, nullable=True, lo_open=True),
     "wheel.radius_m": _pos(),
     "wheel.inertia_kg_m2": _pos(),
     "wheel.rolling_resistance": Key("float", 0.0, 0.5),

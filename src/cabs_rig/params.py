@@ -35,6 +35,15 @@ def cbd_geometry(cfg: Config) -> CbdGeometry:
     )
 
 
+def flywheel_inertia_kg_m2(cfg: Config) -> float:
+    """The flywheel's inertia: as configured, or by eq. 16 (``I_f = M R_f^2``) when null."""
+    f = cfg.data["flywheel"]
+    if f["inertia_kg_m2"] is not None:
+        return float(f["inertia_kg_m2"])
+    v = cfg.data["vehicle"]
+    return (v["mass_kg"] + v["rider_mass_kg"]) * f["radius_m"] ** 2
+
+
 def normal_load_n(cfg: Config) -> float:
     """Normal load on the braked wheel (N)."""
     v = cfg.data["vehicle"]
@@ -50,7 +59,7 @@ def build_params(cfg: Config) -> np.ndarray:
     coef: CbdCoefficients = cbd_geometry(cfg).coefficients()
     k = c["gear_ratio"]
     p[L.P_SYSTEM] = system
-    p[L.P_VEHICLE_MASS_KG] = flywheel_mass_kg(d["flywheel"]["inertia_kg_m2"], d["flywheel"]["radius_m"])
+    p[L.P_VEHICLE_MASS_KG] = flywheel_mass_kg(flywheel_inertia_kg_m2(cfg), d["flywheel"]["radius_m"])
     p[L.P_NORMAL_LOAD_N] = normal_load_n(cfg)
     p[L.P_WHEEL_RADIUS_M] = w["radius_m"]
     # The CBD rotor turns at K w: its inertia reaches the wheel as K^2 I.

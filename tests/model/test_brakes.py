@@ -33,3 +33,9 @@ def test_lag_is_exact_first_order():
         p = lag_step(p, 100.0, 0.001, 0.03)
     assert p == pytest.approx(100.0 * (1 - math.exp(-1.0)), rel=1e-12)
     assert lag_step(5.0, 100.0, 0.001, 0.0) == 100.0
+
+
+def test_flywheel_inertia_by_eq16_is_the_papers(base):
+    from cabs_rig.params import flywheel_inertia_kg_m2
+
+    assert flywheel_inertia_kg_m2(base) == pytest.approx(11.4375)

@@ -14,7 +14,7 @@ vehicle:
 
 flywheel:
   radius_m: 0.25                  # paper Table 1 (3)
-  inertia_kg_m2: 11.4375          # paper Table 1 (3); = (113 + 70) * 0.25^2, eq. 16
+  inertia_kg_m2: null             # paper Table 1 (3) lists 11.4375 = (113 + 70) * 0.25^2: null derives it by eq. 16 from the masses, so a mass change carries through; a number sets a real flywheel
 
 wheel:
   radius_m: 0.2435                # paper Table 1 (2)

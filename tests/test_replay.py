@@ -1,0 +1,130 @@
+"""cabs-rig replay: bit-exact re-run, divergence on an altered frame, against-model, what-if."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+from mcap.reader import make_reader
+from mcap.writer import Writer
+
+from cabs_rig import config
+from cabs_rig.cli import main
+from cabs_rig.replay import against_model, replay
+
+from conftest import record_lockstep
+
+FAST = ["test.initial_speed_kmh=30"]
+
+
+@pytest.fixture(scope="module")
+def recording(tmp_path_factory, base):
+    p = tmp_path_factory.mktemp("rec") / "run.mcap"
+    record_lockstep(p, config.apply_sets(base, FAST))
+    return p
+
+
+def test_fresh_recording_replays_bit_exact(recording, capsys):
+    s = replay(recording)
+    assert s["bit_exact"] and s["cycles"] > 3000
+    assert all(v == 0.0 for v in s["divergence"].values())
+    assert {"state.lever_force_cmd_n", "state.vehicle_speed_m_s", "tx:HostCommand bytes",
+            "rx:RigMeasurement.tyre_force_n"} <= set(s["divergence"])
+    assert main(["replay", str(recording), "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["stop_distance_m"] == s["stop_distance_m"] and out["divergence"]
+
+
+def _copy_altered(src, dst, topic, nth, mutate):
+    """Copy an MCAP, passing the nth message on ``topic`` through ``mutate`` (JSON dict)."""
+    seen = 0
+    with open(src, "rb") as fi, open(dst, "wb") as fo:
+        r = make_reader(fi)
+        w = Writer(fo)
+        w.start("", "test")
+        schemas, channels = {}, {}
+        for schema, channel, message in r.iter_messages(log_time_order=False):
+            if schema.id not in schemas:
+                schemas[schema.id] = w.register_schema(schema.name, schema.encoding, schema.data)
+            if channel.id not in channels:
+                channels[channel.id] = w.register_channel(channel.topic, channel.message_encoding,
+                                                          schemas[schema.id])
+            data = message.data
+            if channel.topic == topic:
+                if seen == nth:
+                    data = json.dumps(mutate(json.loads(data))).encode()
+                seen += 1
+            w.add_message(channels[channel.id], message.log_time, data, message.publish_time)
+        for att in r.iter_attachments():
+            w.add_attachment(att.log_time, att.create_time, att.name, att.media_type, att.data)
+        for md in r.iter_metadata():
+            w.add_metadata(md.name, md.metadata)
+        w.finish()
+
+
+def test_altered_rx_frame_is_a_divergence(recording, tmp_path, capsys):
+    bad = tmp_path / "altered.mcap"
+
+    def flip(m):
+        if m.get("name") == "RigMeasurement":
+            b = bytearray(bytes.fromhex(m["data"]))
+            b[4] ^= 0x10  # a tyre-force bit
+            m["data"] = b.hex()
+        return m
+
+    _copy_altered(recording, bad, "/can/rx", 2500, flip)
+    s = replay(bad)
+    assert not s["bit_exact"]
+    assert s["divergence"]["rx:RigMeasurement.tyre_force_n"] > 1.0
+    assert main(["replay", str(bad)]) == 1
+    assert "diverged" in capsys.readouterr().err
+
+
+def test_altered_tx_frame_is_a_divergence(recording, tmp_path):
+    bad = tmp_path / "altered_tx.mcap"
+
+    def flip(m):
+        b = bytearray(bytes.fromhex(m["data"]))
+        b[3] ^= 0x01
+        m["data"] = b.hex()
+        return m
+
+    _copy_altered(recording, bad, "/can/tx", 3000, flip)
+    s = replay(bad)
+    assert s["divergence"]["tx:HostCommand bytes"] > 0 and "tx:HostCommand bytes" in s["divergence_first_s"]
+
+
+def test_against_model_small_on_the_simulated_prototype_large_on_another(recording, tmp_path, base):
+    same = against_model(recording)
+    fast = config.apply_sets(base, FAST)
+    other = config.apply_sets(fast, ["brakes.p1_ratio=2.5"])
+    p = tmp_path / "other.mcap"
+    record_lockstep(p, config.apply_sets(fast, [f"loop.expect_config_hash={other.rig_hash()}"]), prototype_cfg=other)
+    diff = against_model(p, plot=tmp_path / "am.png")
+    s0, s1 = same["signals"], diff["signals"]
+    # the simulated prototype: noise and quantisation only (noise 1 N, 0.1 bar, 0.005 rad/s; steps 0.5, 0.5, 0.02)
+    assert s0["tyre_force_n"]["rms"] < 2.0 and s0["wheel_speed_rad_s"]["rms"] < 0.02
+    assert s0["pressure1_bar"]["rms"] < 0.3
+    # another P1 on the rig: the model (with the host's P1) misses the brake torque
+    assert s1["tyre_force_n"]["rms"] > 10 * s0["tyre_force_n"]["rms"]
+    assert (tmp_path / "am.png").stat().st_size > 1000
+
+
+def test_what_if_differs_and_exits_0(recording, capsys):
+    assert main(["replay", str(recording), "--set", "brakes.p1_ratio=4.0", "road.surface=wet", "--json"]) == 0
+    rep = json.loads(capsys.readouterr().out)
+    assert rep["wheel_locked"] == {"as_recorded": False, "with_change": True}
+    assert rep["difference"]["stop_distance_m"] > 0.5
+    assert main(["replay", str(recording), "--set", "vehicle.mass_kg=150", "--json"]) == 0
+    rep = json.loads(capsys.readouterr().out)
+    assert rep["difference"]["stop_distance_m"] > 0.0
+
+
+def test_replay_bad_input(tmp_path, capsys):
+    p = tmp_path / "junk.mcap"
+    p.write_bytes(b"\x89MCAP0\r\n" + b"garbage" * 10)
+    assert main(["replay", str(p)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and err.count("\n") == 1
+    q = tmp_path / "none.mcap"
+    assert main(["replay", str(q)]) == 2
