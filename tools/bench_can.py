@@ -15,6 +15,10 @@ Measured side by side in one run, per frame, over every message of the DBC in tu
   in the same thread and once with a receiver thread blocked in ``recv`` (the thread
   wake-up a real loop pays).
 
+Then a real-time ``cabs-rig run`` (host and embedded prototype on the virtual bus) gives
+the age of the measurement the host uses each step and the prototype's CPU share at
+1 kHz (target under 25 % of one core).
+
 Codec figures are the best of ``--repeat`` runs of ``--frames`` frames (the usual timeit
 practice: the minimum is the least disturbed). Targets: codec under 15 us per frame each
 way, transport p99 under 300 us. ``--check`` exits 1 if a target is missed.
@@ -184,11 +188,52 @@ def bench_transport_threaded(frames: int) -> list[float]:
     return sorted(latencies)
 
 
+def bench_loop_ages(seconds: float) -> dict[str, float]:
+    """A real-time ``run`` on the virtual bus with the embedded prototype for ``seconds``:
+    the age of the measurement each host step uses (host cycle time minus the frame's
+    send time) and the prototype's CPU share (time inside its cycles over wall time)."""
+    from cabs_rig import config
+    from cabs_rig.hil import run_hil
+
+    cfg = config.load(None, ["test.lever_force_n=40", "sim.max_time_s=600"])
+    ages: list[float] = []
+    stop = {}
+
+    def watch(host) -> None:
+        inner = host.gather
+        last = {}
+
+        def on_frame(direction, epoch_ns, msg):
+            if direction == "rx" and msg.arbitration_id == 0x110:
+                last["sent_ns"] = int(msg.timestamp * 1e9)
+
+        host.on_frame = on_frame
+
+        def gather(k, now_ns):
+            inp = inner(k, now_ns)
+            if inp.meas_new and "sent_ns" in last:
+                ages.append((host.epoch_ns(now_ns) - last["sent_ns"]) / 1e3)
+            if time.monotonic() > stop.setdefault("at", time.monotonic() + seconds):
+                host.finished = True
+            return inp
+
+        host.gather = gather
+
+    res = run_hil(cfg, on_host=watch, install_signals=False)
+    wall = res.timing["wall_s"]
+    ages.sort()
+    return {"age_p50_us": _percentile(ages, 0.5), "age_p99_us": _percentile(ages, 0.99), "age_max_us": ages[-1],
+            "samples": len(ages), "proto_cpu_share": res.prototype_timing.busy_ns / 1e9 / wall,
+            "host_cpu_share": res.host.timing.busy_ns / 1e9 / wall, "wall_s": wall}
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--frames", type=int, default=20000, help="frames per measurement (default 20000)")
     parser.add_argument("--repeat", type=int, default=5, help="codec runs, best taken (default 5)")
     parser.add_argument("--check", action="store_true", help="exit 1 if a target is missed")
+    parser.add_argument("--loop-seconds", type=float, default=10.0,
+                        help="real-time run for the measurement age and the prototype's CPU (default 10 s)")
     args = parser.parse_args(argv)
 
     print(f"python {platform.python_version()}, python-can {can.__version__}, "
@@ -219,10 +264,18 @@ def main(argv: list[str] | None = None) -> int:
           f"{worst_p99 / TRANSPORT_P99_TARGET_US:.2f}")
     print(f"  mean same thread {statistics.fmean(same):.1f} us, receiver thread {statistics.fmean(threaded):.1f} us")
 
+    lp = bench_loop_ages(args.loop_seconds)
+    print(f"\nreal-time run, {lp['wall_s']:.1f} s at 1 kHz (host + embedded prototype, one thread):")
+    print(f"  age of the measurement the host uses: p50 {lp['age_p50_us']:.0f} us, p99 {lp['age_p99_us']:.0f} us, "
+          f"max {lp['age_max_us']:.0f} us ({lp['samples']} steps; the rig runs half a period after the host)")
+    print(f"  prototype CPU share: {100 * lp['proto_cpu_share']:.1f} % of one core (target < 25 %); "
+          f"host cycles {100 * lp['host_cpu_share']:.1f} % (without spinning)")
+
     missed = [name for name, ok in (
         ("encode", enc < CODEC_TARGET_US),
         ("decode", dec < CODEC_TARGET_US),
         ("transport p99", worst_p99 < TRANSPORT_P99_TARGET_US),
+        ("prototype CPU", lp["proto_cpu_share"] < 0.25),
     ) if not ok]
     print("\ntargets: " + ("all met" if not missed else "MISSED: " + ", ".join(missed)))
     return 1 if (missed and args.check) else 0

@@ -52,6 +52,7 @@ class RunResult:
     timing: dict[str, Any] = field(default_factory=dict)
     host: Host | None = None
     prototype: Prototype | None = None
+    prototype_timing: Timing | None = None
 
 
 def timing_figures(t: Timing, wall_s: float, cpu_s: float) -> dict[str, Any]:
@@ -144,13 +145,14 @@ def run_hil(cfg: Config, *, bus_args: Any = None, embed_prototype: bool = True, 
         host = Host(cfg, hbus, codec=codec, epoch_ns=clock.epoch_ns, record=rec_msg, on_frame=rec_frame)
         host.timing = sched.add(host)
         proto = None
+        proto_timing = None
         if pbus is not None:
             proto = Prototype(prototype_cfg or cfg, pbus, codec=codec, faults=faults or [])
             # a simulated rig needs no sub-millisecond punctuality: it sleeps, it does not spin
             proto.spin_ns = 0
             # half a host period after the host: the rig applies the command the host just
             # sent and its reply is waiting at the host's next cycle; the two never collide
-            sched.add(proto, offset_ns=host.period_ns // 2)
+            proto_timing = sched.add(proto, offset_ns=host.period_ns // 2)
         if on_host is not None:
             on_host(host)
         line = StatusLine(status)
@@ -191,7 +193,7 @@ def run_hil(cfg: Config, *, bus_args: Any = None, embed_prototype: bool = True, 
         summary = host.summary()
         summary["loop"] = {"rate_hz": cfg.get("loop.rate_hz"), **timing}
         code = int(host.reason) if host.reason is not None else 0
-        return RunResult(summary, code, timing, host, proto)
+        return RunResult(summary, code, timing, host, proto, proto_timing)
 
 
 def run_prototype(cfg: Config, *, bus_args: Any, faults: list[Fault], duration_s: float | None,
