@@ -75,6 +75,7 @@ class HostInput:
     t_ns: int
     dt_s: float
     meas_new: bool = False
+    meas_age_ns: int = 0  # how long before this cycle the measurement was received (its bus timestamp)
     meas_counter: int = -1
     host_counter_applied: int = -1
     wheel_speed_rad_s: float | None = None
@@ -223,8 +224,9 @@ class Host:
                 break
             if msg is None:
                 break
+            rx_ep = self._rx_epoch(msg, now_ns)
             if self.on_frame is not None:
-                self.on_frame("rx", self._rx_epoch(msg, now_ns), msg)
+                self.on_frame("rx", rx_ep, msg)
             if msg.is_error_frame:
                 continue
             try:
@@ -246,6 +248,7 @@ class Host:
                     continue
                 v = d.values
                 inp.meas_new = True
+                inp.meas_age_ns = max(0, self.epoch_ns(now_ns) - rx_ep)
                 inp.meas_counter = d.counter
                 inp.host_counter_applied = int(v["host_counter_applied"]) if "host_counter_applied" in v else -1
                 inp.wheel_speed_rad_s = v["wheel_speed_rad_s"]
@@ -302,7 +305,8 @@ class Host:
         before = self.phase
         lp = self.lp
         if inp.meas_new:
-            self.last_meas_ns = t
+            # the rx timeout runs from when the frame arrived (its kernel or bus timestamp)
+            self.last_meas_ns = t - inp.meas_age_ns
             self.have_meas = True
             self.meas = {"wheel_speed_rad_s": inp.wheel_speed_rad_s, "tyre_force_n": inp.tyre_force_n,
                          "pressure1_bar": inp.pressure1_bar, "pressure2_bar": inp.pressure2_bar}
