@@ -1,0 +1,195 @@
+"""The HIL loop on a real kernel CAN stack: prototype and host as separate processes on vcan0.
+
+Needs vcan0 (``tools/vcan-setup``, or inside the VM: ``tools/vcan-vm -- python -m pytest
+-m vcan tests/vcan``). The VM emulates its CPU (Python runs about 18 times slower), so
+the loop runs at ``CABS_VCAN_RATE_HZ`` (default 100 Hz, what the VM holds without
+overruns: see README) with the timeouts scaled to that period; the agreement is checked
+against ``sim`` at the same step.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from cabs_rig import config
+from cabs_rig.recording.reader import open_recording
+from cabs_rig.replay import replay
+from cabs_rig.sim import simulate
+
+pytestmark = pytest.mark.vcan
+
+RATE = float(os.environ.get("CABS_VCAN_RATE_HZ", "100"))
+PERIOD = 1.0 / RATE
+SRC = Path(__file__).resolve().parents[2] / "src"
+COMMON = [
+    f"loop.rate_hz={RATE:g}", f"rig.rate_hz={RATE:g}", "rig.substeps=" + str(max(4, int(4000 / RATE))),
+    f"sim.dt_s={PERIOD:g}", f"loop.rx_timeout_s={max(0.010, 10 * PERIOD):g}",
+    f"rig.host_timeout_s={max(0.020, 20 * PERIOD):g}", f"rig.road_timeout_s={max(0.3, 30 * PERIOD):g}",
+    f"loop.road_period_s={max(0.1, 10 * PERIOD):g}", f"rig.measurement_delay_s={PERIOD:g}",
+    "loop.connect_timeout_s=120", "loop.spinup_timeout_s=120", "loop.max_missed_streak=50",
+    "test.initial_speed_kmh=30", "loop.spin_us=0",
+]
+
+
+def _env() -> dict[str, str]:
+    return dict(os.environ, PYTHONPATH=str(SRC))
+
+
+def _ip(*args: str) -> None:
+    subprocess.run([shutil.which("ip") or "/usr/sbin/ip", "link", *args], check=True, capture_output=True)
+
+
+class Prototype:
+    """``cabs-rig prototype -i socketcan -c vcan0`` in its own process."""
+
+    def __init__(self, *sets: str) -> None:
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "cabs_rig.cli", "prototype", "-i", "socketcan", "-c", "vcan0",
+             "--set", *COMMON, *sets], env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+    def stop(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+            try:
+                self.proc.communicate(timeout=60)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.communicate()
+
+
+def _run(out: Path, *sets: str, timeout: float = 900) -> tuple[int, dict, str]:
+    p = subprocess.run([sys.executable, "-m", "cabs_rig.cli", "run", "-i", "socketcan", "-c", "vcan0", "--arm",
+                        "--json", "-o", str(out), "--set", *COMMON, *sets],
+                       env=_env(), capture_output=True, text=True, timeout=timeout)
+    return p.returncode, (json.loads(p.stdout) if p.stdout.strip() else {}), p.stderr
+
+
+INJECT = r"""
+import sys, time, can
+bus = can.Bus(interface="socketcan", channel="vcan0")
+t_end = time.time() + float(sys.argv[1])
+n = 0
+while time.time() < t_end:
+    # a RigMeasurement id with a CRC that cannot be right for its payload
+    bus.send(can.Message(arbitration_id=0x110, data=bytes([0x00, 0x07, 1, 2, 3, 4, 5, 6]), is_extended_id=False))
+    n += 1
+    time.sleep(0.05)
+bus.shutdown()
+print(n)
+"""
+
+
+@pytest.fixture(scope="module")
+def good_run(tmp_path_factory):
+    """One run on vcan0 with a third process injecting bad-CRC frames for a while."""
+    d = tmp_path_factory.mktemp("vcan")
+    proto = Prototype()
+    out = d / "vcan.mcap"
+    try:
+        inj = subprocess.Popen([sys.executable, "-c", INJECT, "3.0"], stdout=subprocess.PIPE, text=True)
+        code, summary, err = _run(out)
+        injected = int(inj.communicate(timeout=60)[0].strip() or 0)
+    finally:
+        proto.stop()
+    return code, summary, err, out, injected
+
+
+def test_agrees_with_sim_at_the_same_step(good_run):
+    code, run, err, _, _ = good_run
+    assert code == 0, err
+    sim = simulate(config.load(None, COMMON), history=False).summary
+    assert abs(run["stop_distance_m"] - sim["stop_distance_m"]) / sim["stop_distance_m"] < 0.02
+    assert run["wheel_locked"] == sim["wheel_locked"]
+    assert abs(run["peak_skid_ratio"] - sim["peak_skid_ratio"]) < 0.03
+
+
+def test_kernel_receive_timestamps_are_recorded(good_run):
+    _, _, _, out, _ = good_run
+    rec = open_recording(out)
+    rx = [(t, m["timestamp_ns"]) for _, t, m in rec.messages(["/can/rx"])]
+    inputs = sorted(t for _, t, _ in rec.messages(["/host/input"]))
+    # kernel stamps: not the host's cycle times, and never after the cycle that read them
+    assert sum(1 for t, _ in rx if t in set(inputs)) < len(rx) / 10
+    assert all(ts == t for t, ts in rx)
+
+
+def test_injected_frames_are_counted_as_e2e_errors(good_run):
+    code, run, _, _, injected = good_run
+    assert injected > 10
+    assert run["e2e"]["RigMeasurement"]["bad_crc"] >= injected * 0.9
+
+
+def test_vcan_recording_replays_bit_exact(good_run):
+    _, _, _, out, _ = good_run
+    s = replay(out)
+    assert s["bit_exact"], {k: v for k, v in s["divergence"].items() if v}
+
+
+def test_link_down_is_a_bus_error_and_safe(tmp_path):
+    proto = Prototype()
+    out = tmp_path / "down.mcap"
+    try:
+        p = subprocess.Popen([sys.executable, "-m", "cabs_rig.cli", "run", "-i", "socketcan", "-c", "vcan0", "--arm",
+                              "--json", "-o", str(out), "--set", *COMMON, "test.lever_force_n=40"],
+                             env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        _wait_braking(out)
+        _ip("set", "vcan0", "down")
+        try:
+            stdout, stderr = p.communicate(timeout=300)
+        finally:
+            _ip("set", "vcan0", "up")
+    finally:
+        proto.stop()
+    assert p.returncode == 8, stderr
+    s = json.loads(stdout)
+    assert s["exit_reason"] == "bus_error" and s["failed_sends"] > 0
+    rec = open_recording(out)
+    events = [m["event"] for _, _, m in rec.messages(["/supervisor/events"])]
+    assert any("-> safe: bus error" in e for e in events)
+    assert any(e.startswith("send failed") for e in events)  # the safe command could not go out: recorded
+
+
+def test_kill_9_of_the_prototype_is_an_rx_timeout(tmp_path):
+    proto = Prototype()
+    out = tmp_path / "kill.mcap"
+    p = subprocess.Popen([sys.executable, "-m", "cabs_rig.cli", "run", "-i", "socketcan", "-c", "vcan0", "--arm",
+                          "--json", "-o", str(out), "--set", *COMMON, "test.lever_force_n=40"],
+                         env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        _wait_braking(out)
+        proto.proc.kill()
+        proto.proc.communicate()
+        stdout, stderr = p.communicate(timeout=300)
+    finally:
+        proto.stop()
+    assert p.returncode == 3, stderr
+    rec = open_recording(out)
+    last_good = max(m["timestamp_ns"] for _, _, m in rec.messages(["/can/rx"]) if m["name"] == "RigMeasurement")
+    safe_at = next(t for _, t, m in rec.messages(["/supervisor/events"]) if "-> safe" in m["event"])
+    timeout_ns = max(0.010, 10 * PERIOD) * 1e9
+    assert safe_at - last_good <= timeout_ns + PERIOD * 1e9
+
+
+def _wait_braking(out: Path, timeout_s: float = 600) -> None:
+    """Until the recording shows the running phase (the run is braking)."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        time.sleep(1.0)
+        if out.exists() and out.stat().st_size > 50_000:
+            try:
+                rec = open_recording(out)
+                if any("-> running" in m["event"] for _, _, m in rec.messages(["/supervisor/events"])):
+                    time.sleep(0.5)
+                    return
+            except Exception:  # noqa: BLE001 - still being written
+                continue
+    raise AssertionError("the run never started braking")
