@@ -27,6 +27,7 @@ from . import config as config_mod
 from .can.codec import load_codec
 from .errors import UsageError
 from .host import Host, HostInput
+from .recording.fastread import iter_topics
 from .recording.reader import RecordingError, open_recording
 
 STATE_FIELDS_NUM = ("mode", "lever_force_cmd_n", "vehicle_speed_m_s", "distance_m", "skid_ratio",
@@ -91,7 +92,10 @@ class Loaded:
         self.close()
 
     def messages(self, topics: list[str]):
-        return self.rec.messages(topics)
+        """The wanted channels only, in write order (indexed reads on a finished file)."""
+        if self.rec.truncated:
+            return self.rec.messages(topics)
+        return iter_topics(self.path, topics)
 
 
 def _host_input(msg: dict[str, Any]) -> HostInput:
