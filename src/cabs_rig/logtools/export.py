@@ -1,0 +1,203 @@
+"""``cabs-rig export``: the recorded raw frames through python-can's log writers, or the
+decoded signals as CSV.
+
+Frames of both directions (``/can/tx`` as transmitted, ``/can/rx`` as received) are merged
+in timestamp order (the recording keeps each cycle's frames in the order the loop handed
+them over, which is not quite time order: a received frame carries the bus's receive time,
+a sent one the cycle's) and handed to python-can's own writers. What each format keeps,
+as python-can 4.6 writes and reads it back with :func:`can.LogReader`:
+
+======  =========================================  =========  ===================
+format  writer                                     direction  timestamps
+======  =========================================  =========  ===================
+asc     :class:`can.ASCWriter`                     Tx/Rx      1 us, relative to the first frame
+blf     :class:`can.BLFWriter`                     Tx/Rx      1 ns offsets from a 1 ms start: absolute
+log     :class:`can.CanutilsLogWriter`             T/R        1 us, absolute
+csv     :class:`can.CSVWriter`                     no         float repr, absolute
+trc     :class:`can.TRCWriter` (file version 2.1)  Tx/Rx      1 us offsets (ms with 3 decimals), absolute
+======  =========================================  =========  ===================
+
+Every format keeps id, extended flag, dlc and data. The channel is left to each writer's
+default, except candump's ``.log``, which names the recorded interface channel.
+"""
+
+from __future__ import annotations
+
+import csv
+import heapq
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import can
+
+from cabs_rig.errors import UsageError
+from cabs_rig.recording import layout
+
+from .source import LogFile
+
+__all__ = ["FORMATS", "export_frames", "export_signals", "frames", "format_of"]
+
+#: format name -> python-can writer class
+FORMATS: dict[str, type] = {"asc": can.ASCWriter, "blf": can.BLFWriter, "log": can.CanutilsLogWriter,
+                            "csv": can.CSVWriter, "trc": can.TRCWriter}
+#: formats whose files keep the frame's direction (Tx/Rx)
+KEEPS_DIRECTION = frozenset({"asc", "blf", "log", "trc"})
+#: how far (ns) a frame may come before an earlier-stamped one in the recording
+REORDER_WINDOW_NS = 1_000_000_000
+_E2E_COLUMNS = ("counter", "crc_ok", "not_available", "out_of_range")
+
+
+def format_of(fmt: str | None, out: str | Path) -> str:
+    """The export format: ``fmt`` if given, else from ``out``'s suffix; raises :class:`UsageError`."""
+    if fmt is None:
+        fmt = Path(out).suffix.lower().lstrip(".")
+        if fmt not in FORMATS:
+            raise UsageError(f"export: give --format ({'|'.join(FORMATS)}); cannot tell it from {out!r}")
+    if fmt not in FORMATS:
+        raise UsageError(f"export: unknown format {fmt!r} (known: {', '.join(FORMATS)})")
+    return fmt
+
+
+def frames(log: LogFile) -> Iterator[can.Message]:
+    """The recorded frames of both directions as :class:`can.Message`, in timestamp order
+    (``timestamp`` in s since the Unix epoch, ``is_rx`` for ``/can/rx``).
+
+    A malformed frame message is skipped and counted in a warning on ``log``.
+    """
+    heap: list[tuple[int, int, can.Message]] = []
+    seq = 0
+    bad = 0
+    late = 0
+    last_out = None
+    Message = can.Message
+    push, pop = heapq.heappush, heapq.heappop
+    for topic, t, m in log.messages([layout.TOPIC_CAN_TX, layout.TOPIC_CAN_RX]):
+        try:
+            ts = m.get("timestamp_ns", t)
+            data = bytes.fromhex(m["data"])
+            if not isinstance(ts, int) or len(data) > 8:
+                raise ValueError("bad frame")
+            msg = Message(timestamp=ts / 1e9, arbitration_id=m["arbitration_id"], is_extended_id=m["is_extended_id"],
+                          dlc=m["dlc"], data=data, is_rx=topic == layout.TOPIC_CAN_RX)
+        except (AttributeError, KeyError, TypeError, ValueError):
+            bad += 1
+            continue
+        push(heap, (ts, seq, msg))
+        seq += 1
+        while heap and heap[0][0] < ts - REORDER_WINDOW_NS:
+            out_ts, _, out = pop(heap)
+            if last_out is not None and out_ts < last_out:
+                late += 1
+            last_out = out_ts
+            yield out
+    while heap:
+        out_ts, _, out = pop(heap)
+        if last_out is not None and out_ts < last_out:
+            late += 1
+        last_out = out_ts
+        yield out
+    if bad:
+        log.warn(f"{log.path}: {bad} malformed frame messages skipped")
+    if late:
+        log.warn(f"{log.path}: {late} frames more than {REORDER_WINDOW_NS / 1e9:g} s out of time order "
+                 f"(written in recording order)")
+
+
+def _candump_channel(log: LogFile) -> str:
+    iface = log.metadata.get(layout.META_INTERFACE, "")
+    channel = iface.split(":", 1)[1] if ":" in iface else iface
+    return channel if channel and channel.isprintable() and not any(c.isspace() for c in channel) else "can0"
+
+
+def export_frames(log: LogFile, out: str | Path, fmt: str) -> dict[str, Any]:
+    """Write the recorded frames to ``out`` in ``fmt`` (see :data:`FORMATS`).
+
+    Returns counts. Raises :class:`UsageError` if ``out`` cannot be written.
+    """
+    cls = FORMATS[fmt]
+    kwargs: dict[str, Any] = {"channel": _candump_channel(log)} if fmt == "log" else {}
+    n = tx = 0
+    try:
+        writer = cls(str(out), **kwargs)
+    except OSError as err:
+        raise UsageError(f"cannot write {out}: {err.strerror or err}") from err
+    try:
+        on_message = writer.on_message_received
+        for msg in frames(log):
+            on_message(msg)
+            n += 1
+            tx += not msg.is_rx
+    except OSError as err:
+        raise UsageError(f"cannot write {out}: {err.strerror or err}") from err
+    finally:
+        writer.stop()
+    if not n:
+        log.warn(f"{log.path} has no frames on {layout.TOPIC_CAN_TX} or {layout.TOPIC_CAN_RX}")
+    return {"path": str(out), "format": fmt, "frames": n, "tx": tx, "rx": n - tx,
+            "keeps_direction": fmt in KEEPS_DIRECTION}
+
+
+def _columns(log: LogFile, topics: list[str]) -> list[str]:
+    """Signal columns of the ``/signals/*`` topics from their schemas (which the writer builds
+    from the DBC, so they name every field), E2E columns last; a topic without a schema
+    costs one extra pass over its messages."""
+    cols: dict[str, None] = {}
+    blind = []
+    for t in topics:
+        schema = log.recording.schema(t)
+        props = schema.get("properties") if isinstance(schema, dict) else None
+        if isinstance(props, dict):
+            cols.update((k, None) for k in props if k not in _E2E_COLUMNS)
+        else:
+            blind.append(t)
+    if blind:
+        for _, _, m in log.messages(blind):
+            if isinstance(m, dict):
+                cols.update((k, None) for k in m if k not in _E2E_COLUMNS and k not in cols)
+    return [*cols, *_E2E_COLUMNS]
+
+
+def _cell(v: Any) -> str:
+    if v is None:
+        return ""
+    if v is True:
+        return "true"
+    if v is False:
+        return "false"
+    if isinstance(v, list):
+        return " ".join(str(x) for x in v)
+    return str(v)
+
+
+def export_signals(log: LogFile, out: str | Path) -> dict[str, Any]:
+    """Write the decoded signals to CSV ``out``: one row per ``/signals/*`` message; columns
+    ``time`` (s since the Unix epoch, ns digits), ``message``, then the signals (engineering
+    units; empty where a message has no such signal or it was not available), then
+    ``counter``, ``crc_ok``, ``not_available``, ``out_of_range``."""
+    topics = [t for t in log.channels() if t.startswith(layout.SIGNALS_PREFIX)]
+    if not topics:
+        log.warn(f"{log.path} has no {layout.SIGNALS_PREFIX}* channels: the CSV has a header only")
+    cols = _columns(log, topics)
+    n = 0
+    unknown: set[str] = set()
+    plen = len(layout.SIGNALS_PREFIX)
+    try:
+        with open(out, "w", newline="") as f:
+            w = csv.writer(f)
+            w.writerow(["time", "message", *cols])
+            known = set(cols)
+            for topic, t, m in log.messages(topics):
+                if not isinstance(m, dict):
+                    continue
+                extra = m.keys() - known
+                if extra:
+                    unknown.update(extra)
+                w.writerow([f"{t // 1_000_000_000}.{t % 1_000_000_000:09d}", topic[plen:],
+                            *[_cell(m.get(c)) for c in cols]])
+                n += 1
+    except OSError as err:
+        raise UsageError(f"cannot write {out}: {err.strerror or err}") from err
+    if unknown:
+        log.warn(f"{log.path}: fields not in the signal schemas left out: {', '.join(sorted(unknown))}")
+    return {"path": str(out), "format": "signals-csv", "rows": n, "columns": len(cols) + 2}
