@@ -392,14 +392,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="a what-if: re-run the stop with the model on both sides and this change")
     p.add_argument("--bus", action="store_true", help="put the recorded frames back on a bus")
     add_bus_arguments(p)
-    try:
-        from .logtools import add_playback_arguments
-    except ImportError:
-        add_playback_arguments = None
-    if add_playback_arguments is not None:
-        add_playback_arguments(p)
-    else:
-        p.add_argument("--arm", action="store_true")
+    add_playback_arguments(p)
     p.set_defaults(func=cmd_replay)
 
     p = sub.add_parser("recover", help="write a readable copy of a damaged (killed) recording")
@@ -415,12 +408,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--duration", type=float, default=None, metavar="S", help="stop after S seconds")
     p.set_defaults(func=cmd_prototype)
 
-    try:
-        from .logtools import add_commands as _add_log_commands
-    except ImportError:  # not there yet in this checkout
-        _add_log_commands = None
-    if _add_log_commands is not None:
-        _add_log_commands(sub, _add_config_args)
+    from .logtools import add_commands as add_log_commands
+    from .logtools import add_playback_arguments
+
+    add_log_commands(sub, _add_config_args)
 
     p = sub.add_parser("paper", help="reproduce the paper's figures 5-10 and check its findings")
     _add_config_args(p)

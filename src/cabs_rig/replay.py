@@ -27,8 +27,8 @@ from . import config as config_mod
 from .can.codec import load_codec
 from .errors import UsageError
 from .host import Host, HostInput
-from .recording.fastread import iter_topics
-from .recording.reader import RecordingError, open_recording
+from .logtools.source import open_log
+from .recording.reader import RecordingError
 
 STATE_FIELDS_NUM = ("mode", "lever_force_cmd_n", "vehicle_speed_m_s", "distance_m", "skid_ratio",
                     "wheel_speed_rad_s", "tyre_force_n", "e2e_streak")
@@ -61,7 +61,8 @@ class Loaded:
 
     def __init__(self, path: str | Path) -> None:
         self.path = Path(path)
-        self.rec = open_recording(self.path)
+        self.log = open_log(self.path)
+        self.rec = self.log.recording
         raw_cfg = self.rec.attachment("config.yaml")
         raw_dbc = self.rec.attachment("cabs_rig.dbc")
         if raw_cfg is None:
@@ -93,9 +94,7 @@ class Loaded:
 
     def messages(self, topics: list[str]):
         """The wanted channels only, in write order (indexed reads on a finished file)."""
-        if self.rec.truncated:
-            return self.rec.messages(topics)
-        return iter_topics(self.path, topics)
+        return self.log.messages(topics)
 
 
 def _host_input(msg: dict[str, Any]) -> HostInput:
