@@ -343,6 +343,10 @@ def cmd_recover(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from .can.bus import add_bus_arguments
+    from .logtools import add_commands as add_log_commands
+    from .logtools import add_playback_arguments
+
     parser = _Parser(prog="cabs-rig", description="Brake dynamometer software for the centrifugal ABS (C-ABS).")
     parser.add_argument("--version", action="version", version=f"cabs-rig {__version__}")
     parser.add_argument("--debug", action="store_true", help="show tracebacks")
@@ -363,8 +367,6 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--csv", metavar="FILE", help="write one row per stop")
     p.add_argument("--plot", metavar="FILE.png", help="plot outcomes against the first swept key")
     p.set_defaults(func=cmd_sweep)
-
-    from .can.bus import add_bus_arguments
 
     p = sub.add_parser("run", help="the HIL test: host loop against the rig (default: embedded simulated prototype)")
     _add_config_args(p)
@@ -408,9 +410,6 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--duration", type=float, default=None, metavar="S", help="stop after S seconds")
     p.set_defaults(func=cmd_prototype)
 
-    from .logtools import add_commands as add_log_commands
-    from .logtools import add_playback_arguments
-
     add_log_commands(sub, _add_config_args)
 
     p = sub.add_parser("paper", help="reproduce the paper's figures 5-10 and check its findings")
@@ -438,6 +437,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("error: interrupted", file=sys.stderr)
         return EXIT_SIGINT
+    except BrokenPipeError:  # the reader went away (| head): not an error of ours
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return EXIT_OK
     except SystemExit as err:  # argparse --help / --version
         return int(err.code or 0)
     except Exception as err:  # noqa: BLE001 - the CLI owns the exit code of every failure
