@@ -8,10 +8,15 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+from hypothesis import settings
 from can.interfaces import virtual
 
 from cabs_rig import config
 from cabs_rig.findings import Studies, run_studies
+
+# This machine is shared and noisy: no per-example deadline (timing lives in tools/).
+settings.register_profile("cabs-rig", deadline=None)
+settings.load_profile("cabs-rig")
 
 ROOT = Path(__file__).resolve().parent.parent
 DATA = Path(__file__).resolve().parent / "data"
@@ -70,39 +75,3 @@ def no_leaks() -> Iterator[None]:
     assert not leaked_threads, f"thread left running: {leaked_threads}"
     assert not leaked_children, f"child processes left: {sorted(leaked_children)}"
 
-
-def record_lockstep(path: Path, cfg: config.Config, prototype_cfg: config.Config | None = None,
-                    faults: tuple[str, ...] = ()) -> dict:
-    """Run host and embedded prototype in lockstep on a fake clock, recording to ``path``;
-    returns the run summary. Seconds of wall time instead of the stop's real time."""
-    import argparse
-    import itertools
-
-    import yaml
-
-    from cabs_rig.can.codec import default_dbc_path
-    from cabs_rig.faults import parse_fault
-    from cabs_rig.hil import run_hil
-    from cabs_rig.recording.layout import ATTACHMENT_CONFIG, ATTACHMENT_DBC, make_metadata
-    from cabs_rig.recording.recorder import Recorder
-    from cabs_rig.scheduler import FakeClock
-
-    clock = FakeClock()
-    dbc = default_dbc_path().read_bytes()
-    meta = make_metadata(config_hash=cfg.hash(), interface="virtual:test", start_time_ns=clock.epoch_ns(0))
-    rec = Recorder(path, metadata=meta, dbc=dbc, attachments=[
-        (ATTACHMENT_CONFIG, "application/yaml", yaml.safe_dump(cfg.data, sort_keys=False).encode()),
-        (ATTACHMENT_DBC, "text/plain", dbc)])
-    channel = f"rec-{os.getpid()}-{next(_channels)}"
-    args = argparse.Namespace(interface="virtual", channel=channel, bitrate=None, can_config=None)
-    rec.start()
-    try:
-        res = run_hil(cfg, bus_args=args, faults=[f for s in faults for f in parse_fault(s)],
-                      prototype_cfg=prototype_cfg, clock=clock, install_signals=False, recorder=rec)
-    finally:
-        stats = rec.close()
-    assert stats.records_dropped == 0
-    return res.summary
-
-
-_channels = __import__("itertools").count()

@@ -12,7 +12,7 @@ from cabs_rig import config
 from cabs_rig.cli import main
 from cabs_rig.replay import against_model, replay
 
-from conftest import record_lockstep
+from lockstep_recording import record_lockstep
 
 FAST = ["test.initial_speed_kmh=30"]
 

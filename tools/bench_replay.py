@@ -28,7 +28,7 @@ sys.path.insert(0, str(ROOT / "tests"))
 
 
 def main() -> int:
-    from conftest import record_lockstep  # the tests' lockstep recorder: same channels as cabs-rig run
+    from lockstep_recording import record_lockstep  # the tests' lockstep recorder: same channels as cabs-rig run
 
     from cabs_rig import config
     from cabs_rig.recording.reader import open_recording
