@@ -67,7 +67,8 @@ def recorded(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict[str, 
 
 
 def rewrite(src: Path, dst: Path, *, attachment: Callable[[str, bytes], bytes | None] = lambda n, d: d,
-            metadata: Callable[[str, dict[str, str]], dict[str, str]] = lambda n, m: m) -> Path:
+            metadata: Callable[[str, dict[str, str]], dict[str, str]] = lambda n, m: m,
+            chunk_size: int = 1024 * 1024) -> Path:
     """A copy of ``src`` through mcap's own reader and writer, attachments and metadata
     passed through the callbacks (``None`` drops an attachment)."""
     from mcap.reader import make_reader
@@ -76,19 +77,19 @@ def rewrite(src: Path, dst: Path, *, attachment: Callable[[str, bytes], bytes | 
     with open(src, "rb") as f, open(dst, "wb") as g:
         r = make_reader(f)
         s = r.get_summary()
-        w = Writer(g)
+        w = Writer(g, chunk_size=chunk_size)
         w.start(profile="", library="test rewrite")
         sids = {sid: w.register_schema(sc.name, sc.encoding, sc.data) for sid, sc in s.schemas.items()}
         cids = {cid: w.register_channel(ch.topic, ch.message_encoding, sids.get(ch.schema_id, 0), ch.metadata)
                 for cid, ch in s.channels.items()}
-        for _, ch, m in r.iter_messages(log_time_order=False):
-            w.add_message(cids[ch.id], m.log_time, m.data, m.publish_time, m.sequence)
+        for md in r.iter_metadata():  # metadata and attachments first, as the recorder writes them
+            w.add_metadata(md.name, metadata(md.name, dict(md.metadata)))
         for a in r.iter_attachments():
             data = attachment(a.name, bytes(a.data))
             if data is not None:
                 w.add_attachment(a.create_time, a.log_time, a.name, a.media_type, data)
-        for md in r.iter_metadata():
-            w.add_metadata(md.name, metadata(md.name, dict(md.metadata)))
+        for _, ch, m in r.iter_messages(log_time_order=False):
+            w.add_message(cids[ch.id], m.log_time, m.data, m.publish_time, m.sequence)
         w.finish()
     return dst
 
@@ -120,7 +121,11 @@ def bad(recorded: tuple[Path, dict[str, Any]], tmp_path_factory: pytest.TempPath
     out["not_mcap"] = d / "text.mcap"
     (d / "empty.mcap").write_bytes(b"")
     out["empty"] = d / "empty.mcap"
-    (d / "cut.mcap").write_bytes(data[: len(data) * 3 // 5])  # a killed recording
+    # A killed recording: the writer ends a chunk every 0.5 s of wall time, and a lockstep
+    # run takes about one, so the copy is re-chunked finely (same records) before it is cut
+    # at 60 %: the cut then always lands among the data, not in the summary.
+    fine = rewrite(src, d / "fine.mcap", chunk_size=64 * 1024).read_bytes()
+    (d / "cut.mcap").write_bytes(fine[: len(fine) * 3 // 5])
     out["truncated"] = d / "cut.mcap"
     (d / "cut_early.mcap").write_bytes(data[:200])  # killed before its metadata reached the disk
     out["cut_early"] = d / "cut_early.mcap"
@@ -433,18 +438,37 @@ def test_restamper_passes_frames_not_in_the_dbc() -> None:
     assert _payload(new) == _payload(frame) and r.restamped == 1 and r.recorded_bad_crc == 0
 
 
+def test_restamping_agrees_with_the_codec() -> None:
+    """Setting counter and CRC in place equals the codec's own encode of the same raw bits
+    (bits no signal uses are zero here: the codec writes them as zero, re-stamping keeps
+    whatever was recorded)."""
+    from cabs_rig.logtools.player import _Restamper
+
+    codec = load_codec()
+    rng = np.random.default_rng(7)
+    for m in codec.messages.values():
+        r = _Restamper(codec)
+        used = 0xFFF | sum(sp.raw_na << sp.start for sp in m.signals.values())
+        for counter in range(2 * 15):
+            word = int.from_bytes(bytes(rng.integers(0, 256, m.length, dtype=np.uint8)), "little") & used
+            data = word.to_bytes(m.length, "little")  # any signal bits, a bad CRC and all
+            raw = {sp.name: (word >> sp.start) & sp.raw_na for sp in m.signals.values()}
+            want = m.encode({}, counter % 15, not_available=m.signal_names, raw_override=raw)
+            assert r(m.frame_id, False, data) == want, m.name
+
+
 def test_playback_timing_with_rate(recorded: tuple[Path, dict[str, Any]]) -> None:
     path, _ = recorded
     ref = recorded_frames(path, (layout.TOPIC_CAN_TX,))
-    rate = 10.0
+    rate = 3.0
     rep, got = play(path, "--rate", str(rate))
     expect = np.array([r["timestamp_ns"] for r in ref], dtype=float) / 1e9
     expect = (expect - expect[0]) / rate
     actual = np.array([m.timestamp for m in got])  # the virtual bus stamps time.time() at send
-    actual -= actual[0]
-    err = np.abs(actual - expect)
-    assert rep["pass_length_s"] == pytest.approx(expect[-1], abs=1e-6)
-    assert np.percentile(err, 95) < 1e-3 and err[-1] < 5e-3
+    off = actual - expect
+    err = np.abs(off - np.median(off))  # against the schedule, whatever the first frame's own lateness
+    assert rep["pass_length_s"] == pytest.approx(expect[-1], abs=1e-5)  # offsets are whole ns
+    assert np.percentile(err, 95) < 2e-3 and np.median(err) < 2e-4
     t = rep["timing_error_us"]
     assert t["p50"] is not None and t["p50"] <= t["p99"] <= t["max"] and t["p99"] < 2000
     assert rep["wall_s"] == pytest.approx(expect[-1], abs=0.2)

@@ -16,9 +16,9 @@ periodic stream keeps its period across the seam). Deadlines are absolute (as
 sleeps until ``spin_us`` (default 2 ms, see :data:`DEFAULT_SPIN_US`) before the deadline,
 then spins; no threads, the collector off.
 
-Frames of a DBC message are re-stamped: the recorded signal bits are kept as raw values
-(the codec's ``raw_override``), each message gets its own fresh E2E counter (0, 1, ...,
-14, 0, ...) and a new CRC, so a filtered or looped stream stays valid to its receiver.
+Frames of a DBC message are re-stamped: every recorded signal bit is kept, each message
+gets its own fresh E2E counter (0, 1, ..., 14, 0, ...) and a new CRC, so a filtered or
+looped stream stays valid to its receiver.
 ``--raw`` sends the recorded bytes; a frame that is not the DBC's (unknown id, extended,
 wrong length) always goes out as recorded. Every interface but ``virtual`` needs
 ``--arm``: frames played to the rig move it.
@@ -156,31 +156,35 @@ def _schedule(ts: np.ndarray, opt: dict[str, Any]) -> tuple[np.ndarray, int]:
 
 
 class _Restamper:
-    """Fresh E2E counters and CRCs per message, signal bits kept as recorded."""
+    """Fresh E2E counters and CRCs per message, every other bit as recorded.
+
+    The codec checks on load that every DBC message has its CRC in byte 0 and its counter
+    in bits 8..11 (:class:`~cabs_rig.can.codec.MessageCodec`), so re-stamping sets those
+    two fields and nothing else: about 3 us a frame, against 15-30 us for a full
+    ``encode(..., raw_override=...)`` of the same bits (a test checks the two agree for
+    every message).
+    """
 
     def __init__(self, codec: Codec) -> None:
-        self.by_id: dict[int, tuple[MessageCodec, tuple[tuple[str, int, int], ...], tuple[str, ...]]] = {}
-        for m in codec.messages.values():
-            bits = tuple((sp.name, sp.start, sp.raw_na) for sp in m.signals.values())  # E2E fields are not in it
-            self.by_id[m.frame_id] = (m, bits, m.signal_names)
+        self.by_id: dict[int, MessageCodec] = {m.frame_id: m for m in codec.messages.values()}
         self.counters: dict[int, int] = {}
         self.restamped = 0
         self.recorded_bad_crc = 0
 
     def __call__(self, fid: int, ext: bool, data: bytes) -> bytes | None:
         """The re-stamped frame, or ``None`` if it is not one of the DBC's."""
-        entry = None if ext else self.by_id.get(fid)
-        if entry is None or len(data) != entry[0].length:
+        m = None if ext else self.by_id.get(fid)
+        if m is None or len(data) != m.length:
             return None
-        m, bits, names = entry
         if e2e_crc(m.data_id, data) != data[0]:
             self.recorded_bad_crc += 1
-        word = int.from_bytes(data, "little")
-        raw = {name: (word >> start) & mask for name, start, mask in bits}
         c = self.counters.get(fid, 0)
         self.counters[fid] = (c + 1) % COUNTER_MODULUS
+        buf = bytearray(data)
+        buf[1] = (buf[1] & 0xF0) | c
+        buf[0] = e2e_crc(m.data_id, buf)
         self.restamped += 1
-        return m.encode({}, c, not_available=names, raw_override=raw)
+        return bytes(buf)
 
 
 def _drain(bus: can.BusABC, limit: int = 64) -> None:
