@@ -290,9 +290,9 @@ def cmd_replay(args: argparse.Namespace) -> int:
     if args.bus:
         from .logtools import playback
 
-        if args.interface not in (None, "virtual") and not args.arm:
-            raise UsageError(f"interface {args.interface!r}: frames played to the rig move it: add --arm")
         rep = playback(args.file, args)
+        for w in rep.get("warnings", []):
+            print(f"warning: {w}", file=sys.stderr)
         _print_json(rep) if args.json else print(json.dumps(rep, indent=2))
         return EXIT_OK
     if args.sets:
