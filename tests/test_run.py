@@ -26,7 +26,7 @@ SRC = Path(__file__).resolve().parent.parent / "src"
 def test_run_json_and_recording_layout(tmp_path, capsys):
     out = tmp_path / "r.mcap"
     rc = main(["run", "--json", "-o", str(out), "--test-id", "T-42", "--operator", "ci", "--unit-serial", "U1",
-               "--set", *FAST])
+               "--set", *FAST, "loop.max_missed_streak=100000"])
     assert rc == 0
     s = json.loads(capsys.readouterr().out)
     for k in ("stop_time_s", "stop_distance_m", "peak_skid_ratio", "wheel_locked", "energy_balance_error", "loop"):
@@ -37,7 +37,7 @@ def test_run_json_and_recording_layout(tmp_path, capsys):
     for k in ("software_version", "layout_version", "config_hash", "interface", "start_time_utc"):
         assert meta[k]
     assert meta["test_id"] == "T-42" and meta["operator"] == "ci" and meta["unit_serial"] == "U1"
-    resolved = config.load(None, FAST)
+    resolved = config.load(None, [*FAST, "loop.max_missed_streak=100000"])
     assert meta["config_hash"] == resolved.hash()
     assert yaml.safe_load(rec.attachment("config.yaml")) == resolved.data
     assert rec.attachment("cabs_rig.dbc") == default_dbc_path().read_bytes()
@@ -62,7 +62,8 @@ def _start_run(tmp_path, *extra):
     out = tmp_path / "run.mcap"
     env = dict(os.environ, PYTHONPATH=str(SRC))
     proc = subprocess.Popen([sys.executable, "-m", "cabs_rig.cli", "run", "--json", "-o", str(out),
-                             "--set", "test.lever_force_n=40", *extra],
+                             # missed cycles are not what these tests are about: a loaded machine must not end them early
+                             "--set", "test.lever_force_n=40", "loop.max_missed_streak=100000", *extra],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline:  # wait until it is braking
