@@ -12,7 +12,6 @@ from hypothesis import settings
 from can.interfaces import virtual
 
 from cabs_rig import config
-from cabs_rig.findings import Studies, run_studies
 
 # This machine is shared and noisy: no per-example deadline (timing lives in tools/).
 settings.register_profile("cabs-rig", deadline=None)
@@ -28,7 +27,9 @@ def base() -> config.Config:
 
 
 @pytest.fixture(scope="session")
-def studies(base: config.Config) -> Studies:
+def studies(base: config.Config):
+    from cabs_rig.findings import run_studies  # imported here: collection stays light (the vcan VM)
+
     return run_studies(base)
 
 

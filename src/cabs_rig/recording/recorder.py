@@ -47,7 +47,7 @@ from cabs_rig.recording.errors import RecordingError
 
 __all__ = ["Recorder", "RecorderStats"]
 
-START_TIMEOUT_S = 20.0  # the writer imports cantools and mcap, parses the DBC, opens the file
+START_TIMEOUT_S = 300.0  # the writer imports cantools and mcap, parses the DBC, opens the file; an emulated VM runs imports 30 times slower, and a writer that fails exits at once
 PIPE_SIZE = 1 << 20  # Linux's default ceiling for unprivileged F_SETPIPE_SZ
 WRITEV_MAX = 64  # buffers per writev call
 
