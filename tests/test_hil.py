@@ -233,3 +233,24 @@ def test_expected_hash_can_be_given(fast):
     other = config.apply_sets(fast, ["brakes.p1_ratio=3.0"])
     r = hil(config.apply_sets(fast, [f"loop.expect_config_hash={other.rig_hash()}"]), prototype_cfg=other)
     assert r.exit_code == 0
+
+
+def test_a_few_missed_cycles_are_time_the_vehicle_still_travels(fast):
+    """Cycles missed (below the limit) are stepped over, not lost: the stop distance holds."""
+    ref = hil(fast).summary["stop_distance_m"]
+    fc = FakeClock()
+
+    def stall(host):
+        inner = host.step
+
+        def step(inp):
+            out = inner(inp)
+            if host.phase == Phase.RUNNING and 500 <= inp.k < 520 and inp.k % 5 == 0:
+                fc.advance(3_000_000)  # 3 ms stalls: 3 cycles missed each time
+            return out
+
+        host.step = step
+
+    r = run_hil(fast, bus_args=bus_args(), clock=fc, install_signals=False, on_host=stall)
+    assert r.exit_code == 0 and r.timing["missed_cycles"] >= 10
+    assert abs(r.summary["stop_distance_m"] - ref) / ref < 0.005

@@ -186,6 +186,7 @@ class Host:
         self.max_temp = -math.inf
         self.meas: dict[str, float | None] = {"wheel_speed_rad_s": None, "tyre_force_n": 0.0}
         self.cycles = 0
+        self._last_k: int | None = None
 
     # ---- the cycle --------------------------------------------------------------------
     def cycle(self, k: int, deadline_ns: int, now_ns: int) -> None:
@@ -209,7 +210,10 @@ class Host:
 
     def gather(self, k: int, now_ns: int) -> HostInput:
         """Read every frame waiting; keep the newest valid measurement and the newest status and info."""
-        inp = HostInput(k=k, t_ns=now_ns, dt_s=self.dt, signal=self.signal,
+        # a missed cycle is time that passed: the vehicle steps over all of it
+        dt = self.dt if self._last_k is None else self.dt * max(1, k - self._last_k)
+        self._last_k = k
+        inp = HostInput(k=k, t_ns=now_ns, dt_s=dt, signal=self.signal,
                         missed_streak=self.timing.missed_streak if self.timing is not None else 0)
         if self._last_tx_error:
             inp.bus_error = self._last_tx_error
@@ -326,11 +330,11 @@ class Host:
         if self.phase == Phase.RUNNING:
             f = self.meas["tyre_force_n"]
             self.speed_m_s, self.distance_m, frac = vehicle_step(self.speed_m_s, self.distance_m, f, self.mass,
-                                                                 self.dt, self.stop_speed)
+                                                                 inp.dt_s, self.stop_speed)
             t_run = (t - self.run_t0_ns) / 1e9
             self._readout(inp, t_run, f)
             if self.speed_m_s <= 0.0:
-                self.stop_time_s = t_run - self.dt + self.dt * frac
+                self.stop_time_s = t_run - inp.dt_s + inp.dt_s * frac
                 self._enter(Phase.STOPPING, t)
                 event = "running -> stopping: vehicle at rest"
             elif t_run >= self.max_time_s:
@@ -342,12 +346,12 @@ class Host:
         if not inp.meas_new:
             return
         r = self.readout
-        readout_step(r, t_run, self.dt, self.speed_m_s, inp.wheel_speed_rad_s, self.radius, self.slip_min,
+        readout_step(r, t_run, inp.dt_s, self.speed_m_s, inp.wheel_speed_rad_s, self.radius, self.slip_min,
                      self.filter_tau)
         wf = r[R_WHEEL_FILT]
         if not math.isnan(self.last_wf) and self.speed_m_s > 5.0 * KMH:
             # brake torque from the wheel's balance (eq. 13): T_b = F R - N f_r R - I dw/dt
-            est = f * self.radius - self.rolling_nm - self.inertia * (wf - self.last_wf) / self.dt
+            est = f * self.radius - self.rolling_nm - self.inertia * (wf - self.last_wf) / inp.dt_s
             self.max_torque_est = max(self.max_torque_est, est)
         self.last_wf = wf
 

@@ -2,8 +2,8 @@
 
 Needs vcan0 (``tools/vcan-setup``, or inside the VM: ``tools/vcan-vm -- python -m pytest
 -m vcan tests/vcan``). The VM emulates its CPU (Python runs about 18 times slower), so
-the loop runs at ``CABS_VCAN_RATE_HZ`` (default 100 Hz, what the VM holds without
-overruns: see README) with the timeouts scaled to that period; the agreement is checked
+the loop runs at ``CABS_VCAN_RATE_HZ`` (default 50 Hz, what the VM held without
+missing cycles in a row: see README) with the timeouts scaled to that period; the agreement is checked
 against ``sim`` at the same step.
 """
 
@@ -27,15 +27,16 @@ from cabs_rig.sim import simulate
 
 pytestmark = pytest.mark.vcan
 
-RATE = float(os.environ.get("CABS_VCAN_RATE_HZ", "100"))
+RATE = float(os.environ.get("CABS_VCAN_RATE_HZ", "50"))
 PERIOD = 1.0 / RATE
 SRC = Path(__file__).resolve().parents[2] / "src"
 COMMON = [
     f"loop.rate_hz={RATE:g}", f"rig.rate_hz={RATE:g}", "rig.substeps=" + str(max(4, int(4000 / RATE))),
+    "sim.rig_substeps=" + str(max(4, int(4000 / RATE))),
     f"sim.dt_s={PERIOD:g}", f"loop.rx_timeout_s={max(0.010, 10 * PERIOD):g}",
     f"rig.host_timeout_s={max(0.020, 20 * PERIOD):g}", f"rig.road_timeout_s={max(0.3, 30 * PERIOD):g}",
     f"loop.road_period_s={max(0.1, 10 * PERIOD):g}", f"rig.measurement_delay_s={PERIOD:g}",
-    "loop.connect_timeout_s=120", "loop.spinup_timeout_s=120", "loop.max_missed_streak=50",
+    "loop.connect_timeout_s=300", "loop.spinup_timeout_s=300", "loop.max_missed_streak=50",
     "test.initial_speed_kmh=30", "loop.spin_us=0",
 ]
 
