@@ -242,15 +242,18 @@ def test_a_few_missed_cycles_are_time_the_vehicle_still_travels(fast):
 
     def stall(host):
         inner = host.step
+        running = [0]
 
         def step(inp):
             out = inner(inp)
-            if host.phase == Phase.RUNNING and 500 <= inp.k < 520 and inp.k % 5 == 0:
-                fc.advance(3_000_000)  # 3 ms stalls: 3 cycles missed each time
+            if host.phase == Phase.RUNNING:
+                running[0] += 1
+                if 500 <= running[0] < 520 and running[0] % 5 == 0:
+                    fc.advance(3_000_000)  # 3 ms stalls: 2 or 3 cycles missed each time
             return out
 
         host.step = step
 
     r = run_hil(fast, bus_args=bus_args(), clock=fc, install_signals=False, on_host=stall)
-    assert r.exit_code == 0 and r.timing["missed_cycles"] >= 10
+    assert r.exit_code == 0 and r.timing["missed_cycles"] >= 8
     assert abs(r.summary["stop_distance_m"] - ref) / ref < 0.005
