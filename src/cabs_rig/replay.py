@@ -151,7 +151,8 @@ def replay(path: str | Path, tolerance: float = 1e-9) -> dict[str, Any]:
                 tx_by_time[t] = bytes.fromhex(msg["data"])
             elif topic == "/can/rx" and msg["arbitration_id"] == rm_id:
                 d = rm.decode(bytes.fromhex(msg["data"]))
-                last_meas[d.counter] = d.values
+                if d.crc_ok:  # a frame with a bad CRC is never what the host consumed
+                    last_meas[d.counter] = d.values
             # compare states as soon as both sides are there
             for k in [k for k in pending_state if k in recomputed]:
                 a, b = recomputed.pop(k), pending_state.pop(k)
