@@ -9,6 +9,8 @@ from mcap.reader import make_reader
 from mcap.writer import Writer
 
 from cabs_rig import config
+from cabs_rig.can.codec import load_codec
+from cabs_rig.can.e2e import e2e_crc
 from cabs_rig.cli import main
 from cabs_rig.replay import against_model, replay
 
@@ -65,19 +67,34 @@ def _copy_altered(src, dst, topic, nth, mutate):
 def test_altered_rx_frame_is_a_divergence(recording, tmp_path, capsys):
     bad = tmp_path / "altered.mcap"
 
-    def flip(m):
+    rm = load_codec().message("RigMeasurement")
+
+    def doctor(m):  # a tyre-force bit changed and the CRC made to fit: only the replay can tell
         if m.get("name") == "RigMeasurement":
             b = bytearray(bytes.fromhex(m["data"]))
-            b[4] ^= 0x10  # a tyre-force bit
+            b[4] ^= 0x10
+            b[0] = e2e_crc(rm.data_id, bytes(b))
             m["data"] = b.hex()
         return m
 
-    _copy_altered(recording, bad, "/can/rx", 2500, flip)
+    _copy_altered(recording, bad, "/can/rx", 2500, doctor)
     s = replay(bad)
     assert not s["bit_exact"]
     assert s["divergence"]["rx:RigMeasurement.tyre_force_n"] > 1.0
     assert main(["replay", str(bad)]) == 1
     assert "diverged" in capsys.readouterr().err
+
+    def corrupt(m):  # a bit flipped on the way: the CRC no longer fits
+        if m.get("name") == "RigMeasurement":
+            b = bytearray(bytes.fromhex(m["data"]))
+            b[4] ^= 0x10
+            m["data"] = b.hex()
+        return m
+
+    bad2 = tmp_path / "corrupt.mcap"
+    _copy_altered(recording, bad2, "/can/rx", 2500, corrupt)
+    s = replay(bad2)
+    assert s["divergence"]["rx:RigMeasurement (frame missing)"] == 1.0 and not s["bit_exact"]
 
 
 def test_altered_tx_frame_is_a_divergence(recording, tmp_path):
