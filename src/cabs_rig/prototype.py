@@ -108,6 +108,7 @@ class Prototype:
         self._out = np.zeros(3)
         self.tyre_force_n = 0.0
         self.sent = 0
+        self.bus_errors = 0
         self.brake_system = BrakeSystem[cfg.get("system").upper()]
         self.config_hash = cfg.rig_hash()
         self.dbc_hash = dbc_hash()
@@ -116,7 +117,11 @@ class Prototype:
     # ---- receive --------------------------------------------------------------------
     def _receive(self, now_ns: int) -> None:
         while True:
-            msg = self.bus.recv(timeout=0.0)
+            try:
+                msg = self.bus.recv(timeout=0.0)
+            except (can.CanError, OSError):
+                self.bus_errors += 1
+                return  # a link that went down: no commands, so the rig's own timeouts take it safe
             if msg is None:
                 return
             if self.on_frame is not None:
@@ -299,7 +304,8 @@ class Prototype:
         try:
             self.bus.send(msg)
             self.sent += 1
-        except can.CanError:
+        except (can.CanError, OSError):
+            self.bus_errors += 1
             return  # a rig whose bus is down cannot report; its own timeouts take it safe
         if self.on_frame is not None:
             self.on_frame("tx", now_ns, msg)
