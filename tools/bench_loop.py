@@ -82,7 +82,8 @@ def main() -> int:
         proc = subprocess.Popen([*rt, sys.executable, "-m", "cabs_rig.cli", "run", "--json", "-o", str(out),
                                  "--set", f"test.lever_force_n={lever_for(args.seconds):.1f}",
                                  f"loop.rate_hz={args.rate}", f"loop.spin_us={args.spin_us}",
-                                 "sim.max_time_s=600"],
+                                 # measure missed cycles, do not stop on them
+                                 "sim.max_time_s=600", "loop.max_missed_streak=100000"],
                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
         stdout, stderr = proc.communicate()
         wall = time.monotonic() - t0

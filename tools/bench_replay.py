@@ -38,7 +38,7 @@ def main() -> int:
           f"load average {os.getloadavg()[0]:.2f}")
     with tempfile.TemporaryDirectory() as d:
         path = Path(d) / "ten.mcap"
-        cfg = config.load(None, ["test.lever_force_n=160"])
+        cfg = config.load(None, ["test.lever_force_n=300"])  # spin-up plus a stop: about 11 s
         record_lockstep(path, cfg)
         rec = open_recording(path)
         times = [t for _, t, _ in rec.messages(["/host/input"])]

@@ -19,6 +19,7 @@ with that reason's exit code.
 
 from __future__ import annotations
 
+import bisect
 import enum
 import math
 from dataclasses import dataclass, field
@@ -148,6 +149,10 @@ class Host:
         self.max_time_s = cfg.get("sim.max_time_s")
         self.filter_tau = cfg.get("readout.wheel_filter_tau_s")
         self.prof = build_profiles(cfg)
+        # plain Python copies for the per-cycle look-up (numpy indexing costs microseconds)
+        self._road_t = [float(t) for t in self.prof.road_t_s]
+        self._roads = [tuple(float(v) for v in row) for row in self.prof.road_triples]
+        self._lever = (self.prof.lever_t_s, self.prof.lever_n, len(self.prof.lever_t_s))
         self.v0 = cfg.get("test.initial_speed_kmh") * KMH
         self.expect_system = int(BrakeSystem[cfg.get("system").upper()])
         self.expect_config_hash = int(lp["expect_config_hash"]) if lp["expect_config_hash"] is not None else cfg.rig_hash()
@@ -430,15 +435,14 @@ class Host:
     def _output(self, inp: HostInput, ok: bool, event: str | None) -> HostOutput:
         lp, ph = self.lp, self.phase
         lever = 0.0
-        road = tuple(float(v) for v in self.prof.road_triples[0])
+        road = self._roads[0]
         if ph == Phase.RUNNING and self.run_t0_ns is not None:
             t_run = (inp.t_ns - self.run_t0_ns) / 1e9
-            target = profile_value(t_run, self.prof.lever_t_s, self.prof.lever_n, len(self.prof.lever_t_s))
+            target = profile_value(t_run, *self._lever)
             target = min(max(target, 0.0), lp["max_lever_force_n"])
             step = lp["max_lever_rate_n_s"] * self.dt
             lever = min(target, self.lever_cmd_n + step) if target > self.lever_cmd_n else max(target, self.lever_cmd_n - step)
-            seg = int(np.searchsorted(self.prof.road_t_s, t_run, side="right")) - 1
-            road = tuple(float(v) for v in self.prof.road_triples[max(seg, 0)])
+            road = self._roads[max(bisect.bisect_right(self._road_t, t_run) - 1, 0)]
         self.lever_cmd_n = lever
         speed = self.speed_m_s if ph in (Phase.RUNNING, Phase.STOPPING, Phase.DONE) else self.v0
         send_road = (self.road_last != road or self.road_sent_ns is None

@@ -98,6 +98,10 @@ class Loaded:
 
 
 def _host_input(msg: dict[str, Any]) -> HostInput:
+    try:
+        return HostInput(**msg)  # a recording of this version: the same fields
+    except TypeError:
+        pass
     fields = HostInput.__dataclass_fields__
     try:
         return HostInput(**{k: v for k, v in msg.items() if k in fields})
@@ -133,8 +137,9 @@ def replay(path: str | Path, tolerance: float = 1e-9) -> dict[str, Any]:
                         div.add("rx:RigMeasurement (frame missing)", 1.0, (t - t0) / 1e9)
                     else:
                         for k in ("wheel_speed_rad_s", "tyre_force_n", "pressure1_bar", "pressure2_bar"):
-                            div.add(f"rx:RigMeasurement.{k}", abs(frame.get(k, math.nan) - getattr(inp, k)),
-                                    (t - t0) / 1e9)
+                            diff = abs(frame.get(k, math.nan) - getattr(inp, k))
+                            if diff != 0.0:
+                                div.add(f"rx:RigMeasurement.{k}", diff, (t - t0) / 1e9)
                     last_meas.clear()
                 out = host.step(inp)
                 host.last_output = out
@@ -143,34 +148,45 @@ def replay(path: str | Path, tolerance: float = 1e-9) -> dict[str, Any]:
                 host.tx_counters["HostCommand"] = c
                 data = hc.encode({"mode": out.mode, "lever_force_cmd_n": out.lever_force_cmd_n,
                                   "vehicle_speed_m_s": min(out.vehicle_speed_m_s, 40.0)}, c)
-                recomputed_tx[t] = (inp.k, data)
+                recomputed_tx[t] = (inp.k, data.hex())
                 cycles += 1
             elif topic == "/host/state":
                 pending_state[msg["k"]] = msg
             elif topic == "/can/tx" and msg["arbitration_id"] == hc_id:
-                tx_by_time[t] = bytes.fromhex(msg["data"])
+                tx_by_time[t] = msg["data"]  # hex, compared as hex: no conversion per frame
             elif topic == "/can/rx" and msg["arbitration_id"] == rm_id:
                 d = rm.decode(bytes.fromhex(msg["data"]))
                 if d.crc_ok:  # a frame with a bad CRC is never what the host consumed
                     last_meas[d.counter] = d.values
             # compare states as soon as both sides are there
-            for k in [k for k in pending_state if k in recomputed]:
-                a, b = recomputed.pop(k), pending_state.pop(k)
-                ts = (t - t0) / 1e9
-                for f in STATE_FIELDS_NUM:
-                    va, vb = a.get(f), b.get(f)
-                    if va is None or vb is None:
-                        if (va is None) != (vb is None):
-                            div.add(f"state.{f}", math.inf, ts)
-                        continue
-                    div.add(f"state.{f}", abs(float(va) - float(vb)), ts)
-                for f in STATE_FIELDS_STR:
-                    div.add(f"state.{f}", 0.0 if a.get(f) == b.get(f) else 1.0, ts)
+            if pending_state and recomputed:
+                for k in [k for k in pending_state if k in recomputed]:
+                    a, b = recomputed.pop(k), pending_state.pop(k)
+                    if a == b:
+                        continue  # the common case, bit-exact: nothing to add
+                    ts = (t - t0) / 1e9
+                    for f in STATE_FIELDS_NUM:
+                        va, vb = a.get(f), b.get(f)
+                        if va is None or vb is None:
+                            if (va is None) != (vb is None):
+                                div.add(f"state.{f}", math.inf, ts)
+                            continue
+                        div.add(f"state.{f}", abs(float(va) - float(vb)), ts)
+                    for f in STATE_FIELDS_STR:
+                        div.add(f"state.{f}", 0.0 if a.get(f) == b.get(f) else 1.0, ts)
+        for f in (*STATE_FIELDS_NUM, *STATE_FIELDS_STR):
+            div.add(f"state.{f}", 0.0, 0.0)  # every compared signal is listed, zero when it never differed
+        for k in ("wheel_speed_rad_s", "tyre_force_n", "pressure1_bar", "pressure2_bar"):
+            div.add(f"rx:RigMeasurement.{k}", 0.0, 0.0)
         for t, (k, data) in recomputed_tx.items():
             rec = tx_by_time.get(t)
             if rec is None:
                 continue  # the send failed when recorded: nothing on /can/tx (recorded as an event)
-            diff = 0.0 if rec == data else float(max(abs(x - y) for x, y in zip(rec, data)) or 1)
+            if rec == data:
+                div.add("tx:HostCommand bytes", 0.0, 0.0)
+                continue
+            rb, db = bytes.fromhex(rec), bytes.fromhex(data)
+            diff = float(max(abs(x - y) for x, y in zip(rb, db)) or 1)
             div.add("tx:HostCommand bytes", diff, (t - (t0 or t)) / 1e9)
         summary = host.summary()
         summary["divergence"] = dict(div.largest)
