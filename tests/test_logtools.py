@@ -9,7 +9,6 @@ import itertools
 import json
 import os
 import shutil
-import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -26,7 +25,7 @@ from cabs_rig.errors import UsageError
 from cabs_rig.logtools import add_playback_arguments, playback
 from cabs_rig.logtools.player import _schedule, parse_filter
 from cabs_rig.recording import layout
-from cabs_rig.recording.reader import RecordingError, open_recording
+from cabs_rig.recording.reader import open_recording
 
 FAULTS = ("bad_crc@0.3+0.0015",)  # two RigMeasurement frames with a bad CRC
 _channels = itertools.count()

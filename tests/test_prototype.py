@@ -12,7 +12,6 @@ from cabs_rig.can.codec import FaultBit, HostMode, RigState, load_codec
 from cabs_rig.cli import main
 from cabs_rig.faults import parse_fault
 from cabs_rig.prototype import Prototype
-from cabs_rig.scheduler import FakeClock
 
 _n = itertools.count()
 MS = 1_000_000

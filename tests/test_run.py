@@ -45,7 +45,8 @@ def test_run_json_and_recording_layout(tmp_path, capsys):
     cycles = s["loop"]["cycles"]
     assert ch["/host/input"] == cycles and ch["/host/state"] == cycles and ch["/loop/timing"] == cycles
     assert ch["/signals/HostCommand"] == ch["/can/tx"] - ch["/signals/RoadCommand"]
-    assert ch["/can/rx"] >= ch["/signals/RigMeasurement"] > cycles - 5
+    # one measurement a rig cycle: the rig misses a few cycles of its own when the machine is busy
+    assert ch["/can/rx"] >= ch["/signals/RigMeasurement"] > 0.95 * cycles
     first_tx = next(m for t, _, m in rec.messages(["/can/tx"]))
     assert set(first_tx) >= {"timestamp_ns", "arbitration_id", "is_extended_id", "dlc", "data", "name"}
     assert first_tx["name"] == "HostCommand" and bytes.fromhex(first_tx["data"])

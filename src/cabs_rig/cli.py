@@ -64,7 +64,7 @@ def _human_summary(s: dict[str, Any]) -> str:
         f"  max brake torque   {f(s['max_brake_torque_nm'], '{:.1f}')} N m",
         f"  max CBD temp       {f(s['max_cbd_temp_c'], '{:.1f}')} C",
         f"  CBD lift-off       {f(s['cbd_disengage_speed_kmh'], '{:.1f}')} km/h",
-        f"  energy balance     " + ("- (not measurable on the bus)" if s["energy_balance_error"] is None
+        "  energy balance     " + ("- (not measurable on the bus)" if s["energy_balance_error"] is None
                                    else f"{100 * s['energy_balance_error']:.4f} % error"),
     ])
 

@@ -26,7 +26,6 @@ from dataclasses import dataclass, field
 from typing import Any, Callable
 
 import can
-import numpy as np
 
 from .can.codec import BrakeSystem, Codec, HostMode, RigState, dbc_hash, fault_names, load_codec
 from .can.e2e import E2EReceiver, E2EStatus, next_counter
@@ -312,7 +311,6 @@ class Host:
             self.t0_ns = t
             self.phase_t_ns = t
         before = self.phase
-        lp = self.lp
         if inp.meas_new:
             # the rx timeout runs from when the frame arrived (its kernel or bus timestamp)
             self.last_meas_ns = t - inp.meas_age_ns

@@ -18,7 +18,7 @@ from .model import layout as L
 from .model._jit import njit, njit_parallel
 from .model.rig import MODE_RUN, rig_cycle
 from .model.vehicle import vehicle_step
-from .readout import R_LOCK_TIME, R_LOCKED, R_PEAK, READ_SPEED_M_S, new_readout_kernel, readout_step
+from .readout import R_LOCK_TIME, R_LOCKED, R_PEAK, new_readout_kernel, readout_step
 
 #: Columns of a stop's history (one row per host step, at the step's end).
 HIST_COLUMNS = (
