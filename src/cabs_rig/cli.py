@@ -293,7 +293,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
         rep = playback(args.file, args)
         for w in rep.get("warnings", []):
             print(f"warning: {w}", file=sys.stderr)
-        _print_json(rep) if args.json else print(json.dumps(rep, indent=2))
+        _print_json(rep)  # the playback report is JSON with or without --json
         return EXIT_OK
     if args.sets:
         rep = what_if(args.file, args.sets)

@@ -453,21 +453,26 @@ class Host:
                           int(self.reason) if self.reason is not None else None, event)
 
     # ---- transmit ---------------------------------------------------------------------
+    def frames(self, out: HostOutput) -> list[tuple[str, bytes]]:
+        """The cycle's frames for ``out`` (``HostCommand``, and ``RoadCommand`` when due),
+        encoded with the next E2E counters; replay re-encodes through this too."""
+        msgs = [("HostCommand", {"mode": out.mode, "lever_force_cmd_n": out.lever_force_cmd_n,
+                                 "vehicle_speed_m_s": min(out.vehicle_speed_m_s, 40.0)})]
+        if out.send_road:
+            msgs.append(("RoadCommand", dict(zip(("peak_slip", "peak_mu", "locked_mu"), out.road))))
+        encoded = []
+        for name, values in msgs:
+            c = next_counter(self.tx_counters[name])
+            self.tx_counters[name] = c
+            encoded.append((name, self.codec.message(name).encode(values, c)))
+        return encoded
+
     def transmit(self, inp: HostInput, out: HostOutput) -> None:
         self.last_output = out
         if self.bus is None:
             return
-        c = next_counter(self.tx_counters["HostCommand"])
-        self.tx_counters["HostCommand"] = c
-        msgs = [("HostCommand", {"mode": out.mode, "lever_force_cmd_n": out.lever_force_cmd_n,
-                                 "vehicle_speed_m_s": min(out.vehicle_speed_m_s, 40.0)}, c)]
-        if out.send_road:
-            c = next_counter(self.tx_counters["RoadCommand"])
-            self.tx_counters["RoadCommand"] = c
-            msgs.append(("RoadCommand", dict(zip(("peak_slip", "peak_mu", "locked_mu"), out.road)), c))
-        for name, values, counter in msgs:
-            m = self.codec.message(name)
-            msg = can.Message(arbitration_id=m.frame_id, data=m.encode(values, counter), is_extended_id=False)
+        for name, data in self.frames(out):
+            msg = can.Message(arbitration_id=self.codec.message(name).frame_id, data=data, is_extended_id=False)
             try:
                 self.bus.send(msg)
                 self.sent += 1

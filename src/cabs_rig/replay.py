@@ -117,7 +117,6 @@ def replay(path: str | Path, tolerance: float = 1e-9) -> dict[str, Any]:
         want = ("/host/input", "/host/state", "/can/tx", "/can/rx")
         hc_id = ld.codec.message("HostCommand").frame_id
         rm_id = ld.codec.message("RigMeasurement").frame_id
-        hc = ld.codec.message("HostCommand")
         rm = ld.codec.message("RigMeasurement")
         pending_state: dict[int, dict[str, Any]] = {}
         recomputed: dict[int, dict[str, Any]] = {}
@@ -144,10 +143,7 @@ def replay(path: str | Path, tolerance: float = 1e-9) -> dict[str, Any]:
                 out = host.step(inp)
                 host.last_output = out
                 recomputed[inp.k] = host.state_message(inp)
-                c = (host.tx_counters["HostCommand"] + 1) % 15
-                host.tx_counters["HostCommand"] = c
-                data = hc.encode({"mode": out.mode, "lever_force_cmd_n": out.lever_force_cmd_n,
-                                  "vehicle_speed_m_s": min(out.vehicle_speed_m_s, 40.0)}, c)
+                data = next(d for name, d in host.frames(out) if name == "HostCommand")
                 recomputed_tx[t] = (inp.k, data.hex())
                 cycles += 1
             elif topic == "/host/state":
