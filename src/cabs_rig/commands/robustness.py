@@ -269,7 +269,7 @@ def write_outputs(folder: Path, r: dict[str, Any]) -> None:
         ax.axvline(0, color="black", lw=0.8)
         ax.set_yticks(range(len(items)), [it[0] for it in items])
         ax.set_xlabel("change from the default (%) over which every finding holds (grey: the scan)")
-        ax.set_title("How far each parameter may move before a finding of the paper fails")
+        ax.set_title("How far a parameter may move before a finding fails")
         fig.tight_layout()
         save_figure(fig, folder / "tornado.png")
     if r.get("envelope"):

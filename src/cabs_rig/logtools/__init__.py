@@ -26,7 +26,7 @@ __all__ = ["DEFAULT_IGNORE_GAP_S", "EXPORT_FORMATS", "add_playback_arguments", "
 #: gap between frames with --ignore-timestamps when --gap is not given (python-can's default)
 DEFAULT_IGNORE_GAP_S = 0.0001
 #: ``export --format`` names (the writers are in :data:`.export.FORMATS`)
-EXPORT_FORMATS = ("asc", "blf", "csv", "log", "trc")
+EXPORT_FORMATS = ("asc", "blf", "csv", "log", "trc", "mf4")
 
 
 def add_playback_arguments(parser: argparse.ArgumentParser, *, bus_arguments: bool = False) -> None:

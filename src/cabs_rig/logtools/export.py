@@ -15,10 +15,18 @@ blf     :class:`can.BLFWriter`                     Tx/Rx      1 ns offsets from 
 log     :class:`can.CanutilsLogWriter`             T/R        1 us, absolute
 csv     :class:`can.CSVWriter`                     no         float repr, absolute
 trc     :class:`can.TRCWriter` (file version 2.1)  Tx/Rx      1 us offsets (ms with 3 decimals), absolute
+mf4     :class:`can.io.mf4.MF4Writer` (asammdf)     Tx/Rx      float s from the file's start time, absolute
 ======  =========================================  =========  ===================
 
 Every format keeps id, extended flag, dlc and data. The channel is left to each writer's
 default, except candump's ``.log``, which names the recorded interface channel.
+
+MF4 (ASAM MDF 4, ``pip install 'cabs-rig[mf4]'`` for asammdf): the raw frames as ASAM's bus
+logging (the ``CAN_DataFrame`` channel group python-can's writer makes), the recording's
+DBC attached to the file, the file's start time the recording's start. ``--signals
+OUT.mf4`` writes the decoded signals instead: one channel group per message, one channel
+per signal with its unit from the DBC, plus the E2E counter, on the message's own time
+base (s from the recording's start); a signal that was not available in a frame is NaN.
 """
 
 from __future__ import annotations
@@ -36,13 +44,13 @@ from cabs_rig.recording import layout
 
 from .source import LogFile
 
-__all__ = ["FORMATS", "export_frames", "export_signals", "frames", "format_of"]
+__all__ = ["FORMATS", "export_frames", "export_signals", "export_signals_mf4", "frames", "format_of"]
 
-#: format name -> python-can writer class
-FORMATS: dict[str, type] = {"asc": can.ASCWriter, "blf": can.BLFWriter, "log": can.CanutilsLogWriter,
-                            "csv": can.CSVWriter, "trc": can.TRCWriter}
+#: format name -> python-can writer class (mf4's is imported when used: it needs asammdf)
+FORMATS: dict[str, type | None] = {"asc": can.ASCWriter, "blf": can.BLFWriter, "log": can.CanutilsLogWriter,
+                                   "csv": can.CSVWriter, "trc": can.TRCWriter, "mf4": None}
 #: formats whose files keep the frame's direction (Tx/Rx)
-KEEPS_DIRECTION = frozenset({"asc", "blf", "log", "trc"})
+KEEPS_DIRECTION = frozenset({"asc", "blf", "log", "trc", "mf4"})
 #: how far (ns) a frame may come before an earlier-stamped one in the recording
 REORDER_WINDOW_NS = 1_000_000_000
 _E2E_COLUMNS = ("counter", "crc_ok", "not_available", "out_of_range")
@@ -116,13 +124,20 @@ def export_frames(log: LogFile, out: str | Path, fmt: str) -> dict[str, Any]:
 
     Returns counts. Raises :class:`UsageError` if ``out`` cannot be written.
     """
+    if fmt == "mf4":
+        return _export_frames_mf4(log, out)
     cls = FORMATS[fmt]
+    assert cls is not None
     kwargs: dict[str, Any] = {"channel": _candump_channel(log)} if fmt == "log" else {}
-    n = tx = 0
     try:
         writer = cls(str(out), **kwargs)
     except OSError as err:
         raise UsageError(f"cannot write {out}: {err.strerror or err}") from err
+    return _write_frames(log, out, fmt, writer)
+
+
+def _write_frames(log: LogFile, out: str | Path, fmt: str, writer: Any) -> dict[str, Any]:
+    n = tx = 0
     try:
         on_message = writer.on_message_received
         for msg in frames(log):
@@ -202,3 +217,101 @@ def export_signals(log: LogFile, out: str | Path) -> dict[str, Any]:
     if unknown:
         log.warn(f"{log.path}: fields not in the signal schemas left out: {', '.join(sorted(unknown))}")
     return {"path": str(out), "format": "signals-csv", "rows": n, "columns": len(cols) + 2}
+
+
+def _need_asammdf() -> Any:
+    try:
+        import asammdf
+    except ImportError as err:
+        raise UsageError("MF4 needs asammdf: pip install 'cabs-rig[mf4]'") from err
+    return asammdf
+
+
+def _start(log: LogFile) -> tuple[float, Any]:
+    """The recording's start (s since the Unix epoch) and as an aware datetime (UTC)."""
+    from datetime import datetime, timezone
+
+    start_s = (log.start_ns or 0) / 1e9
+    return start_s, datetime.fromtimestamp(start_s, tz=timezone.utc)
+
+
+def _export_frames_mf4(log: LogFile, out: str | Path) -> dict[str, Any]:
+    import tempfile
+
+    _need_asammdf()
+    from can.io.mf4 import MF4Writer
+
+    start_s, start_dt = _start(log)
+    dbc = log.recording.attachment(layout.ATTACHMENT_DBC)
+    with tempfile.TemporaryDirectory(prefix="cabs-rig-mf4-") as tmp:
+        database = None
+        if dbc is not None:
+            database = Path(tmp) / "cabs_rig.dbc"  # attached to the file under this name
+            database.write_bytes(dbc)
+        try:
+            writer = MF4Writer(str(out), database=database)
+        except OSError as err:
+            raise UsageError(f"cannot write {out}: {err.strerror or err}") from err
+        # the file's start time is the recording's (python-can's writer takes "now"); its
+        # timestamps are offsets from it
+        writer._mdf.header.start_time = start_dt
+        writer._start_time = writer.last_timestamp = start_s
+        res = _write_frames(log, out, "mf4", writer)
+    res["dbc_attached"] = dbc is not None
+    res["start_time_utc"] = start_dt.isoformat()
+    return res
+
+
+def export_signals_mf4(log: LogFile, out: str | Path) -> dict[str, Any]:
+    """The decoded signals as MDF 4: one channel group per ``/signals/<message>`` topic (see
+    the module docstring). Units from the recording's DBC."""
+    import numpy as np
+
+    asammdf = _need_asammdf()
+    from cabs_rig.can.codec import load_codec
+
+    dbc = log.recording.attachment(layout.ATTACHMENT_DBC)
+    codec = load_codec(dbc, source=f"{log.path}:{layout.ATTACHMENT_DBC}") if dbc is not None else None
+    start_s, start_dt = _start(log)
+    t0 = log.start_ns or 0
+    topics = [t for t in log.channels() if t.startswith(layout.SIGNALS_PREFIX)]
+    plen = len(layout.SIGNALS_PREFIX)
+    series: dict[str, tuple[list[int], dict[str, list[float]]]] = {}
+    for topic, t, m in log.messages(topics):
+        if not isinstance(m, dict):
+            continue
+        times, cols = series.setdefault(topic[plen:], ([], {}))
+        n = len(times)
+        times.append(t)
+        for k, v in m.items():
+            if isinstance(v, bool) or not isinstance(v, (int, float)):
+                continue
+            col = cols.setdefault(k, [math.nan] * n)
+            col.append(float(v))
+        for col in cols.values():
+            if len(col) < n + 1:
+                col.append(math.nan)
+    mdf = asammdf.MDF(version="4.10")
+    mdf.header.start_time = start_dt
+    groups = 0
+    rows = 0
+    for name, (times, cols) in series.items():
+        ts = (np.array(times, dtype=np.int64) - t0) / 1e9
+        sigs = []
+        for k, col in cols.items():
+            unit = ""
+            if codec is not None and name in codec.messages and k in codec.message(name).signals:
+                unit = codec.message(name).signal(k).unit or ""
+            sigs.append(asammdf.Signal(samples=np.array(col, dtype=np.float64), timestamps=ts, name=k, unit=unit))
+        if sigs:
+            mdf.append(sigs, acq_name=name, comment=f"cabs-rig {layout.SIGNALS_PREFIX}{name}")
+            groups += 1
+            rows += len(times)
+    try:
+        mdf.save(str(out), overwrite=True)
+    except OSError as err:
+        raise UsageError(f"cannot write {out}: {err.strerror or err}") from err
+    finally:
+        mdf.close()
+    return {"path": str(out), "format": "signals-mf4", "groups": groups, "rows": rows,
+            "start_time_utc": start_dt.isoformat()}

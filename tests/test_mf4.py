@@ -1,0 +1,94 @@
+"""MF4 export: the raw frames (python-can's MF4 writer, the DBC attached) and the decoded
+signals (one channel group per message, with units), read back with asammdf and python-can
+and compared with the recording frame for frame and sample for sample, every message of the
+DBC; the file starts at the recording's start."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from cabs_rig import config
+from cabs_rig.can.codec import default_dbc_path, load_codec
+from cabs_rig.cli import main
+from cabs_rig.logtools.export import frames
+from cabs_rig.logtools.source import open_log
+from cabs_rig.recording import layout
+
+from lockstep_recording import record_lockstep
+
+asammdf = pytest.importorskip("asammdf")
+CODEC = load_codec()
+
+
+@pytest.fixture(scope="module")
+def recording(tmp_path_factory, fast):
+    p = tmp_path_factory.mktemp("mf4") / "run.mcap"
+    record_lockstep(p, config.apply_sets(fast, ["test.initial_speed_kmh=20"]))
+    return p
+
+
+def test_raw_frames_round_trip_through_mf4(recording, tmp_path, capsys):
+    from can.io.mf4 import MF4Reader
+
+    out = tmp_path / "logs" / "run.mf4"
+    assert main(["export", str(recording), "--format", "mf4", "-o", str(out)]) == 0
+    assert "(mf4)" in capsys.readouterr().out
+    log = open_log(recording)
+    want = list(frames(log))
+    with MF4Reader(str(out)) as reader:
+        got = list(reader)
+    assert len(got) == len(want) > 1000
+    for a, b in zip(want, got, strict=True):
+        assert (a.arbitration_id, a.is_extended_id, a.dlc, bytes(a.data)) == (b.arbitration_id, b.is_extended_id,
+                                                                             b.dlc, bytes(b.data))
+        assert a.is_rx == b.is_rx
+        assert abs(a.timestamp - b.timestamp) <= 1e-6
+    # every message of the DBC is there
+    assert {m.arbitration_id for m in got} == set(CODEC.by_id)
+    mdf = asammdf.MDF(str(out))
+    try:
+        # the file starts at the recording's start, and holds the DBC
+        assert mdf.header.start_time.timestamp() == pytest.approx(log.start_ns / 1e9, abs=1e-6)
+        assert any(bytes(mdf.extract_attachment(i)[0]) == default_dbc_path().read_bytes()
+                   for i in range(len(mdf.attachments)))
+    finally:
+        mdf.close()
+
+
+def test_decoded_signals_round_trip_through_mf4(recording, tmp_path):
+    out = tmp_path / "signals.mf4"
+    assert main(["export", str(recording), "--signals", str(out)]) == 0
+    log = open_log(recording)
+    t0 = log.start_ns
+    mdf = asammdf.MDF(str(out))
+    try:
+        assert mdf.header.start_time.timestamp() == pytest.approx(t0 / 1e9, abs=1e-6)
+        groups = {g.channel_group.acq_name: i for i, g in enumerate(mdf.groups)}
+        assert set(groups) == set(CODEC.messages)  # every message of the DBC, a group each
+        for name, gi in groups.items():
+            rows = [(t, m) for _, t, m in log.messages([layout.signals_topic(name)]) if isinstance(m, dict)]
+            spec = CODEC.message(name)
+            for sig in spec.signals:
+                s = mdf.get(sig, group=gi)
+                assert s.unit == (spec.signal(sig).unit or "")
+                assert len(s.samples) == len(rows)
+                times = np.array([(t - t0) / 1e9 for t, _ in rows])
+                assert np.max(np.abs(s.timestamps - times)) <= 1e-6
+                want = np.array([float(m[sig]) if isinstance(m.get(sig), (int, float)) else math.nan
+                                 for _, m in rows])
+                assert np.array_equal(np.isnan(want), np.isnan(s.samples))
+                ok = ~np.isnan(want)
+                assert np.array_equal(want[ok], s.samples[ok]), (name, sig)
+    finally:
+        mdf.close()
+
+
+def test_mf4_without_asammdf_is_one_line(recording, tmp_path, monkeypatch, capsys):
+    import sys
+
+    monkeypatch.setitem(sys.modules, "asammdf", None)
+    assert main(["export", str(recording), "--signals", str(tmp_path / "s.mf4")]) == 2
+    assert capsys.readouterr().err.strip() == "error: MF4 needs asammdf: pip install 'cabs-rig[mf4]'"
