@@ -7,7 +7,6 @@ from pathlib import Path
 
 from cabs_rig import config
 from cabs_rig.recording.reader import open_recording
-
 from lockstep_recording import record_lockstep
 
 LAYOUT = Path(config.default_config_path()).parent / "foxglove" / "cabs-rig-layout.json"

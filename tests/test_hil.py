@@ -263,3 +263,24 @@ def test_a_few_missed_cycles_are_time_the_vehicle_still_travels(fast):
     r = run_hil(fast, bus_args=bus_args(), clock=fc, install_signals=False, on_host=stall, pace="realtime")
     assert r.exit_code == 0 and r.timing["missed_cycles"] >= 8
     assert abs(r.summary["stop_distance_m"] - ref) / ref < 0.005
+
+
+def test_a_bus_timestamp_in_unix_time_is_kept_even_when_the_frame_waited():
+    """A frame that waited in the socket (the writer starting on a slow machine) keeps its own
+    receive time, so a stale measurement is never made to look fresh; a stamp on another clock
+    (time since boot), or one ahead of ours, is replaced by ours."""
+    from types import SimpleNamespace
+
+    from cabs_rig.hil.host import Host
+
+    epoch0 = 1_797_000_000 * 10**9
+    h = SimpleNamespace(epoch_ns=lambda t: epoch0 + t, bus_timestamps=True)
+    now = 50 * 10**9
+    ours = epoch0 + now
+    for waited_s in (0.0, 0.002, 12.0, 3600.0):
+        ts = (ours - int(waited_s * 1e9)) / 1e9
+        assert abs(Host._rx_epoch(h, ts, now) - int(ts * 1e9)) < 1000, waited_s
+    for other in (1234.5, 0.0, (ours + 11 * 10**9) / 1e9, (ours - 2 * 86_400 * 10**9) / 1e9):
+        assert Host._rx_epoch(h, other, now) == ours, other
+    h.bus_timestamps = False
+    assert Host._rx_epoch(h, (ours - 10**6) / 1e9, now) == ours

@@ -29,6 +29,7 @@ ALLOWED: dict[str, set[str]] = {
     "logtools": {"logtools", "recording", "can", "config", "contract", "errors", "outputs", "model.lock"},
     "campaign": {"campaign", "sim", "hil", "model", "config", "params", "summary", "can", "recording", "logtools",
                  "contract", "errors", "outputs", "__init__"},
+    "dashboard": {"dashboard", "recording", "logtools", "contract", "errors"},
     "commands": {"*"},
     "cli": {"commands", "contract", "errors", "__init__"},
     "__main__": {"cli"},
@@ -39,6 +40,8 @@ EXTRA: dict[str, set[str]] = {
     "logtools.replay": {"hil", "sim", "model", "params"},
     # playback keeps its own deadlines on the loop's clock (the Clock protocol)
     "logtools.player": {"hil.scheduler"},
+    # the writer feeds the dashboard server what it records (one module, standard library only)
+    "recording.writer": {"dashboard.feed"},
 }
 
 

@@ -329,9 +329,23 @@ def test_export_usage_errors(recorded: tuple[Path, dict[str, Any]], tmp_path: Pa
                              capsys: pytest.CaptureFixture[str]) -> None:
     path, _ = recorded
     for argv in (["export", str(path)], ["export", str(path), "-o", str(tmp_path / "x.bin")],
-                 ["export", str(path), "--format", "mf4", "-o", str(tmp_path / "x.mf4")]):
+                 ["export", str(path), "-o", str(tmp_path / "x.mdf")]):
         code, _, err = run_cli(capsys, *argv)
         assert code == 2 and err.startswith("error: ") and err.count("\n") == 1, argv
+
+
+def test_mf4_without_asammdf_says_what_to_install(recorded: tuple[Path, dict[str, Any]], tmp_path: Path,
+                                                  capsys: pytest.CaptureFixture[str],
+                                                  monkeypatch: pytest.MonkeyPatch) -> None:
+    import sys
+
+    path, _ = recorded
+    monkeypatch.setitem(sys.modules, "asammdf", None)  # import asammdf now raises ImportError
+    for argv in (["export", str(path), "-o", str(tmp_path / "x.mf4")],
+                 ["export", str(path), "--signals", str(tmp_path / "s.mf4")]):
+        code, _, err = run_cli(capsys, *argv)
+        assert code == 2 and err == "error: MF4 needs asammdf: pip install 'cabs-rig[mf4]'\n", (argv, err)
+        assert not list(tmp_path.glob("*.mf4"))
 
 
 def test_export_makes_the_folder_and_never_overwrites(recorded: tuple[Path, dict[str, Any]], tmp_path: Path,

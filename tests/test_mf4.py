@@ -16,7 +16,6 @@ from cabs_rig.cli import main
 from cabs_rig.logtools.export import frames
 from cabs_rig.logtools.source import open_log
 from cabs_rig.recording import layout
-
 from lockstep_recording import record_lockstep
 
 asammdf = pytest.importorskip("asammdf")

@@ -196,12 +196,13 @@ def run_campaign(plan: Plan, folder: Path, *, mode: str, bus_args: Any = None, r
                  pace: str | None = None, faults: list[Any] | None = None, operator: str | None = None,
                  serial: str | None = None, out: IO[str] | None = None, clock: Any = None,
                  install_signals: bool = True, on_host_cycle: Callable[[Any, Stop], None] | None = None,
-                 check_limits: bool = False) -> tuple[Campaign, int]:
+                 check_limits: bool = False, feed: str | None = None) -> tuple[Campaign, int]:
     """Run (or resume) ``plan`` into ``folder``; ``mode`` is ``offline``, ``embedded`` or
     ``rig``. Returns the campaign and the exit code: 0 when every stop ran and every
     verdict passed, 1 when one failed or is marginal (or a stop gave no result), the exit
     code of the table when a fault, a signal or a crash stopped it. ``check_limits``: refuse
-    (exit 2) a plan whose prediction passes a rig limit (always on a real interface)."""
+    (exit 2) a plan whose prediction passes a rig limit (always on a real interface). ``feed``:
+    a dashboard's socket, which each stop's recording writer also feeds."""
     out = out if out is not None else sys.stderr
     folder.mkdir(parents=True, exist_ok=True)
     (folder / "stops").mkdir(exist_ok=True)
@@ -269,7 +270,7 @@ def run_campaign(plan: Plan, folder: Path, *, mode: str, bus_args: Any = None, r
             code = _run_offline(plan, camp, todo, temps, say, install_signals)
         else:
             code = _run_bus(plan, camp, todo, temps, say, mode, bus_args, pace, faults or [], clock,
-                            install_signals, on_host_cycle, out)
+                            install_signals, on_host_cycle, out, feed)
     except BaseException as err:
         # a crash: what ran is saved; the stop under way stays as it was (pending or interrupted)
         session.update(ended_utc=_utc(), exit_code=int(Reason.INTERNAL), ended=f"crash: {type(err).__name__}: {err}")
@@ -369,7 +370,7 @@ def _run_offline(plan: Plan, camp: Campaign, todo: list[Stop], temps: dict[str, 
 def _run_bus(plan: Plan, camp: Campaign, todo: list[Stop], temps: dict[str, float | None] | None,
              say: Callable[[str], None], mode: str, bus_args: Any, pace: str | None, faults: list[Any],
              clock: Any, install_signals: bool, on_host_cycle: Callable[[Any, Stop], None] | None,
-             status: IO[str] | None) -> int:
+             status: IO[str] | None, feed: str | None = None) -> int:
     import yaml
 
     from cabs_rig.campaign.session import run_session
@@ -391,7 +392,7 @@ def _run_bus(plan: Plan, camp: Campaign, todo: list[Stop], temps: dict[str, floa
         dbc = default_dbc_path().read_bytes()
         rec = Recorder(path, metadata=meta, dbc=dbc, attachments=[
             (ATTACHMENT_CONFIG, "application/yaml", yaml.safe_dump(stop.cfg.data, sort_keys=False).encode()),
-            (ATTACHMENT_DBC, "text/plain", dbc)])
+            (ATTACHMENT_DBC, "text/plain", dbc)], feed=feed)
         try:
             rec.start()
         except BaseException:

@@ -24,10 +24,11 @@ from cabs_rig.commands import (
     runs,
     sim,
     sweep,
+    view,
 )
 
 #: The commands in the order ``cabs-rig --help`` lists them.
 COMMANDS = (sim, sweep, robustness, run, campaign, report, replay, recover, prototype, doctor, config, info, plot,
-            export, runs, paper)
+            view, export, runs, paper)
 
 __all__ = ["COMMANDS"]

@@ -31,6 +31,27 @@ def add_config_args(p: argparse.ArgumentParser) -> None:
                         "several KEY=VALUE after one --set)")
 
 
+def add_dashboard_args(p: argparse.ArgumentParser) -> None:
+    """``--dashboard [HOST:]PORT`` and ``--dashboard-hold`` (run, campaign)."""
+    p.add_argument("--dashboard", metavar="[HOST:]PORT",
+                   help="the live view in a browser, watch-only (binds 127.0.0.1 unless HOST is given; "
+                        "PORT 0 takes a free port; the URL is printed)")
+    p.add_argument("--dashboard-hold", action="store_true",
+                   help="with --dashboard: keep the page served after the end, until Ctrl-C")
+
+
+def hold_dashboard(dash: Any) -> None:
+    """Keep ``dash`` serving until Ctrl-C (``--dashboard-hold``)."""
+    import signal
+
+    print(f"dashboard: still at {dash.url}; Ctrl-C to end", file=sys.stderr, flush=True)
+    try:
+        while True:
+            signal.pause()
+    except KeyboardInterrupt:
+        pass
+
+
 def add_set_argument(p: Any, help_text: str) -> None:
     """``--set KEY=VALUE``, one a use (the command line splits ``--set a=1 b=2`` into two, up
     to the first argument without ``=``: see :func:`split_sets`)."""

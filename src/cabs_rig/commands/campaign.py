@@ -8,7 +8,14 @@ from pathlib import Path
 from typing import Any
 
 from cabs_rig.can.options import add_bus_arguments
-from cabs_rig.commands._common import add_set_argument, described, parse_faults, print_json
+from cabs_rig.commands._common import (
+    add_dashboard_args,
+    add_set_argument,
+    described,
+    hold_dashboard,
+    parse_faults,
+    print_json,
+)
 from cabs_rig.errors import UsageError
 
 
@@ -28,7 +35,7 @@ def add_parser(sub: Any) -> None:
         "fails or is marginal; the table's code when a fault stops it. Shipped plans: "
         "rig_configs/campaigns/ (cabs-rig campaign --list).",
         ["cabs-rig campaign r78_abs.yaml --offline -o out/r78-offline",
-         "cabs-rig campaign r78_abs.yaml -o out/r78-proto",
+         "cabs-rig campaign r78_abs.yaml --dashboard 8765 -o out/r78-proto",
          "cabs-rig campaign fade.yaml -i socketcan -c can0 --arm -o out/fade-SN42 --unit-serial SN42",
          "cabs-rig campaign --resume out/fade-SN42 -i socketcan -c can0 --arm"], FAULT_HELP))
     p.add_argument("plan", nargs="?", metavar="PLAN.yaml",
@@ -47,6 +54,7 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--unit-serial", help="the unit's serial (default the plan's unit.serial)")
     p.add_argument("--operator", help="who runs the campaign, recorded")
     p.add_argument("--json", action="store_true", help="print campaign.json's summary as JSON at the end")
+    add_dashboard_args(p)
     p.set_defaults(func=run)
 
 
@@ -94,6 +102,11 @@ def run(args: argparse.Namespace) -> int:
     if args.offline and (args.interface or args.can_config):
         raise UsageError("--offline runs the simulator: it takes no -i/--can-config")
     plan = load_plan(resolve_plan(args.plan), args.sets)
+    dash = None
+    if args.dashboard:  # a bad [HOST:]PORT is refused before any folder is made
+        from cabs_rig.dashboard.process import Dashboard
+
+        dash = Dashboard(args.dashboard)
     faults = parse_faults(args.fault)
     mode = "offline"
     bus_args = None
@@ -133,11 +146,20 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(f"cannot create {folder}: {err.strerror or err}") from err
     print(f"campaign {plan.title}: {len(plan.stops)} stops, {mode}"
           + (f" on {bus_args.describe()}" if bus_args is not None else "") + f", into {folder}", file=sys.stderr)
+    if dash is not None:
+        dash.campaign = folder / CAMPAIGN_FILE
+        dash.start()
     t0 = time.monotonic()
-    camp, code = run_campaign(plan, folder, mode=mode, bus_args=bus_args, resume=bool(args.resume),
-                              pace=args.pace, faults=faults, operator=args.operator, serial=args.unit_serial,
-                              out=sys.stderr)
-    wall = time.monotonic() - t0
+    try:
+        camp, code = run_campaign(plan, folder, mode=mode, bus_args=bus_args, resume=bool(args.resume),
+                                  pace=args.pace, faults=faults, operator=args.operator, serial=args.unit_serial,
+                                  out=sys.stderr, feed=dash.feed if dash is not None else None)
+        wall = time.monotonic() - t0
+        if dash is not None and args.dashboard_hold:
+            hold_dashboard(dash)
+    finally:
+        if dash is not None:
+            dash.close()
     d = camp.data
     c = d["counts"]
     summary = {"folder": str(folder), "campaign": d["campaign"], "mode": mode, "verdict": d["verdict"],

@@ -12,7 +12,16 @@ from typing import Any
 import yaml
 
 from cabs_rig.can.options import add_bus_arguments
-from cabs_rig.commands._common import add_config_args, described, human_summary, load_config, parse_faults, print_json
+from cabs_rig.commands._common import (
+    add_config_args,
+    add_dashboard_args,
+    described,
+    hold_dashboard,
+    human_summary,
+    load_config,
+    parse_faults,
+    print_json,
+)
 from cabs_rig.errors import UsageError
 
 
@@ -29,6 +38,7 @@ def add_parser(sub: Any) -> None:
         "Everything goes to an MCAP recording (runs/<UTC time>.mcap unless -o).",
         ["cabs-rig run",
          "cabs-rig run --set road.surface=dry system=original --json -o out/dry.mcap",
+         "cabs-rig run --dashboard 8765   (then open http://127.0.0.1:8765/)",
          "cabs-rig run -i socketcan -c can0 --arm --realtime --test-id T-17 --unit-serial SN0042"], FAULT_HELP))
     add_config_args(p)
     add_bus_arguments(p)
@@ -51,6 +61,7 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--test-id", help="test id, recorded in the metadata")
     p.add_argument("--unit-serial", help="serial number of the unit under test, recorded")
     p.add_argument("--operator", help="who ran the test, recorded")
+    add_dashboard_args(p)
     p.set_defaults(func=run)
 
 
@@ -106,7 +117,7 @@ def run(args: argparse.Namespace) -> int:
         dbc = default_dbc_path().read_bytes()
         rec = Recorder(out, metadata=meta, dbc=dbc, attachments=[
             (ATTACHMENT_CONFIG, "application/yaml", yaml.safe_dump(cfg.data, sort_keys=False).encode()),
-            (ATTACHMENT_DBC, "text/plain", dbc)])
+            (ATTACHMENT_DBC, "text/plain", dbc)], feed=dash.feed if dash is not None else None)
         try:
             rec.start()
         except BaseException:
@@ -116,16 +127,26 @@ def run(args: argparse.Namespace) -> int:
         made["rec"] = rec
         return rec
 
+    dash = None
+    if args.dashboard:
+        from cabs_rig.dashboard.process import Dashboard
+
+        dash = Dashboard(args.dashboard).start()  # before the bus opens: a port that is taken costs nothing
     stats = None
     writer_cpu = None
     try:
-        res = run_hil(cfg, bus_args=target, embed_prototype=embed, faults=faults, realtime=args.realtime,
-                      status=sys.stderr, recorder_factory=start_recorder, pace=pace)
+        try:
+            res = run_hil(cfg, bus_args=target, embed_prototype=embed, faults=faults, realtime=args.realtime,
+                          status=sys.stderr, recorder_factory=start_recorder, pace=pace)
+        finally:
+            rec = made.get("rec")
+            if rec is not None:
+                writer_cpu = _process_cpu_s(rec.writer_pid)
+                stats = rec.close()
+        if dash is not None and args.dashboard_hold:
+            hold_dashboard(dash)
     finally:
-        rec = made.get("rec")
-        if rec is not None:
-            writer_cpu = _process_cpu_s(rec.writer_pid)
-            stats = rec.close()
+        dash_stats = dash.close() if dash is not None else None
     out = made["path"]
     assert stats is not None
     s = res.summary
@@ -134,6 +155,8 @@ def run(args: argparse.Namespace) -> int:
                       "writer_cpu_s": writer_cpu, "writer_waited_s": round(rec.blocked_s, 6) if rec else None,
                       "writer_cpu_share": (writer_cpu / s["loop"]["wall_s"]) if writer_cpu is not None
                       and s["loop"]["wall_s"] else None}
+    if dash is not None:
+        s["dashboard"] = {"url": dash.url, **(dash_stats or {})}
     for w in s.get("lever_clipped") or []:
         print(f"warning: {w}", file=sys.stderr)
     if stats.records_dropped:

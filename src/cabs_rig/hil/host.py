@@ -27,6 +27,11 @@ __all__ = ["RIG_MESSAGES", "Host"]
 
 #: What the host receives from the rig.
 RIG_MESSAGES = ("RigMeasurement", "RigStatus", "RigTemps", "RigInfo")
+#: A bus receive timestamp is taken as Unix time when it is at most this far ahead of ours
+#: (our epoch mapping and the kernel's clock agree to microseconds; 10 s is any doubt) ...
+RX_STAMP_AHEAD_NS = 10 * 10**9
+#: ... and at most this far behind (a day: a clock since boot is decades behind Unix time).
+RX_STAMP_BEHIND_NS = 86_400 * 10**9
 
 
 class Host:
@@ -199,9 +204,16 @@ class Host:
 
     def _rx_epoch(self, ts: float, now_ns: int) -> int:
         # Kernel (or bus) receive time when the interface gives one in Unix time, else ours.
+        # Unix time: at most RX_STAMP_AHEAD_NS ahead of ours and at most RX_STAMP_BEHIND_NS
+        # behind (a frame that waited in the socket while the writer started, on a slow
+        # machine, keeps its own time: restamping it now would misstate when it came and
+        # make a stale measurement look fresh); anything else is another clock (e.g. time
+        # since boot) and ours stands in.
         ours = self.epoch_ns(now_ns)
-        if self.bus_timestamps and ts and abs(ts * 1e9 - ours) < 10e9:
-            return int(ts * 1e9)
+        if self.bus_timestamps and ts:
+            ts_ns = int(ts * 1e9)
+            if -RX_STAMP_BEHIND_NS < ts_ns - ours < RX_STAMP_AHEAD_NS:
+                return ts_ns
         return ours
 
     # ---- transmit ---------------------------------------------------------------------

@@ -69,6 +69,8 @@ def timing_figures(t: Timing, wall_s: float, cpu_s: float) -> dict[str, Any]:
         "late_cycles": t.late_cycles, "max_behind_ms": t.max_behind_ns / 1e6, "slips": t.slips,
         "slip_s": t.slip_ns / 1e9,
         "wall_s": wall_s, "cpu_share": cpu_s / wall_s if wall_s > 0 else None,
+        "busy_mean_us": t.busy_ns / t.cycles / 1e3 if t.cycles else None,
+        "busy_p50_us": t.busy_percentile_us(50), "busy_p99_us": t.busy_percentile_us(99),
     }
 
 

@@ -153,6 +153,7 @@ class Timing:
     max_missed_streak: int = 0
     lateness_ns: list[int] = field(default_factory=list)
     busy_ns: int = 0
+    busy_cycle_ns: list[int] = field(default_factory=list)  # each cycle's busy time (kept with lateness_ns)
     last_late_ns: int = 0
     late_cycles: int = 0
     max_behind_ns: int = 0
@@ -162,6 +163,11 @@ class Timing:
     def percentile_us(self, q: float) -> float:
         v = percentile(sorted(self.lateness_ns), q)
         return 0.0 if v is None else v / 1e3
+
+    def busy_percentile_us(self, q: float) -> float | None:
+        """A percentile of the cycles' busy time (the node's cycle, start to end), us."""
+        v = percentile(sorted(self.busy_cycle_ns), q)
+        return None if v is None else v / 1e3
 
 
 @dataclass
@@ -266,7 +272,10 @@ class Scheduler:
             if self.keep_lateness:
                 t.lateness_ns.append(late)
             e.node.cycle(e.k, e.next_ns, node_now)
-            t.busy_ns += clock.now_ns() - now
+            busy = clock.now_ns() - now
+            t.busy_ns += busy
+            if self.keep_lateness:
+                t.busy_cycle_ns.append(busy)
             if self.after_cycle is not None and self.after_cycle(e.node, e.k):
                 self._stop = True
             e.k += 1

@@ -35,6 +35,7 @@ import csv
 import heapq
 import math
 from collections.abc import Iterator
+from datetime import UTC
 from pathlib import Path
 from typing import Any
 
@@ -229,10 +230,10 @@ def _need_asammdf() -> Any:
 
 def _start(log: LogFile) -> tuple[float, Any]:
     """The recording's start (s since the Unix epoch) and as an aware datetime (UTC)."""
-    from datetime import datetime, timezone
+    from datetime import datetime
 
     start_s = (log.start_ns or 0) / 1e9
-    return start_s, datetime.fromtimestamp(start_s, tz=timezone.utc)
+    return start_s, datetime.fromtimestamp(start_s, tz=UTC)
 
 
 def _export_frames_mf4(log: LogFile, out: str | Path) -> dict[str, Any]:

@@ -20,7 +20,10 @@ This is private to the package: both ends are always the same version.
 
 from __future__ import annotations
 
+import os
+import select
 import struct
+import time
 
 WIRE_VERSION = 1
 LENGTH = struct.Struct("<I")
@@ -32,3 +35,20 @@ ERROR_PREFIX = b"error: "
 WRITER_MODULE = "cabs_rig.recording.writer"
 REPORT_KEYS = ("messages", "frames", "records", "batches", "bad_batches", "bad_records",
                "undecodable_frames", "chunks_flushed", "bytes")
+
+
+def read_line(fd: int, timeout_s: float) -> bytes:
+    """What a child process says on ``fd`` up to its first line's end (stripped), waiting at
+    most ``timeout_s``; ``b""`` if it said nothing (or exited). Used for the writer's and the
+    dashboard server's ready lines."""
+    deadline = time.monotonic() + timeout_s
+    buf = b""
+    while not buf.endswith(b"\n"):
+        left = deadline - time.monotonic()
+        if left <= 0 or not select.select([fd], [], [], left)[0]:
+            break
+        data = os.read(fd, 4096)
+        if not data:
+            break
+        buf += data
+    return buf.strip()

@@ -46,7 +46,7 @@ from cabs_rig import __version__
 from cabs_rig.recording import _wire, layout
 from cabs_rig.recording.errors import RecordingError
 
-__all__ = ["Recorder", "RecorderStats"]
+__all__ = ["Recorder", "RecorderStats", "child_env"]
 
 BLOCK_TIMEOUT_S = 60.0  # blocking mode: the longest wait for the writer to take one batch
 # The writer imports cantools and mcap, parses the DBC, opens the file; an emulated VM runs
@@ -103,12 +103,14 @@ class Recorder:
     :func:`~cabs_rig.recording.layout.make_metadata`; ``layout_version`` and
     ``software_version`` are filled in when missing), ``attachments`` are
     ``(name, media_type, data)``, ``dbc`` the DBC's bytes (the writer decodes the frames
-    with it). Raises :class:`RecordingError` for metadata that is not strings.
+    with it). ``feed`` is a dashboard server's Unix socket: the writer feeds it too
+    (:mod:`cabs_rig.dashboard.feed`). Raises :class:`RecordingError` for metadata that is not strings.
     """
 
     def __init__(self, path: str | Path, *, metadata: dict[str, str], attachments: list[tuple[str, str, bytes]],
-                 dbc: bytes, max_pending_bytes: int = 8 << 20) -> None:
+                 dbc: bytes, max_pending_bytes: int = 8 << 20, feed: str | None = None) -> None:
         self.path = Path(path)
+        self.feed = feed
         meta = _check_strings(metadata)
         meta.setdefault(layout.META_LAYOUT_VERSION, str(layout.LAYOUT_VERSION))
         meta.setdefault(layout.META_SOFTWARE_VERSION, __version__)
@@ -155,7 +157,7 @@ class Recorder:
         with contextlib.suppress(AttributeError, OSError):  # else the default 64 KiB pipe: the buffer takes the rest
             fcntl.fcntl(w, fcntl.F_SETPIPE_SZ, PIPE_SIZE)
         try:
-            self._proc = subprocess.Popen(self._command(), stdin=r, stdout=subprocess.PIPE, env=self._env(),
+            self._proc = subprocess.Popen(self._command(), stdin=r, stdout=subprocess.PIPE, env=child_env(),
                                           close_fds=True, process_group=0)
         except OSError as err:
             os.close(w)
@@ -179,6 +181,8 @@ class Recorder:
 
     def _command(self) -> list[str]:
         cmd = [sys.executable, "-m", _wire.WRITER_MODULE, str(self.path)]
+        if self.feed:
+            cmd += ["--feed", self.feed]
         try:
             mine = os.sched_getaffinity(0)
             if mine != set(range(os.cpu_count() or 1)):  # the loop is pinned: keep the writer off its CPUs
@@ -187,33 +191,9 @@ class Recorder:
             pass
         return cmd
 
-    @staticmethod
-    def _env() -> dict[str, str]:
-        """The child's environment: ours, plus the directory this package came from on
-        ``PYTHONPATH`` when the child would not find it by itself (a source checkout)."""
-        env = dict(os.environ)
-        root = Path(__file__).resolve().parents[2]
-        given = [p for p in env.get("PYTHONPATH", "").split(os.pathsep) if p]
-        default = [*site.getsitepackages(), site.getusersitepackages()]
-        if any(_same_dir(root, p) for p in [*given, *default]):
-            return env
-        env["PYTHONPATH"] = os.pathsep.join([str(root), *given])
-        return env
-
     def _read_line(self, timeout_s: float) -> bytes:
         assert self._proc is not None and self._proc.stdout is not None
-        fd = self._proc.stdout.fileno()
-        deadline = time.monotonic() + timeout_s
-        buf = b""
-        while not buf.endswith(b"\n"):
-            left = deadline - time.monotonic()
-            if left <= 0 or not select.select([fd], [], [], left)[0]:
-                break
-            data = os.read(fd, 4096)
-            if not data:
-                break
-            buf += data
-        return buf.strip()
+        return _wire.read_line(self._proc.stdout.fileno(), timeout_s)
 
     def _abort(self) -> None:
         assert self._proc is not None
@@ -463,6 +443,19 @@ class Recorder:
     def writer_pid(self) -> int | None:
         """The writer process's id (for tests and diagnostics)."""
         return self._proc.pid if self._proc is not None else None
+
+
+def child_env() -> dict[str, str]:
+    """A child process's environment: ours, plus the directory this package came from on
+    ``PYTHONPATH`` when the child would not find it by itself (a source checkout)."""
+    env = dict(os.environ)
+    root = Path(__file__).resolve().parents[2]
+    given = [p for p in env.get("PYTHONPATH", "").split(os.pathsep) if p]
+    default = [*site.getsitepackages(), site.getusersitepackages()]
+    if any(_same_dir(root, p) for p in [*given, *default]):
+        return env
+    env["PYTHONPATH"] = os.pathsep.join([str(root), *given])
+    return env
 
 
 def _same_dir(a: Path, b: str) -> bool:

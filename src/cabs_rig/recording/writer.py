@@ -44,7 +44,7 @@ from cabs_rig.recording import _wire, layout
 from cabs_rig.recording.channels import SignalsChannel, encode_json, frame_message, frame_schema, record_schema
 from cabs_rig.recording.errors import RecordingError
 
-__all__ = ["BatchCounts", "McapSink", "main", "process_batch", "run"]
+__all__ = ["BatchCounts", "McapSink", "leave_the_loop_alone", "main", "process_batch", "run"]
 
 READ_SIZE = 256 * 1024  # bytes a read: small enough that a flush is never late by much
 HEADER_TIMEOUT_S = 30.0
@@ -222,7 +222,7 @@ class _Stop:
         cls.requested = True
 
 
-def _leave_the_loop_alone(avoid_cpus: set[int], nice: int) -> None:
+def leave_the_loop_alone(avoid_cpus: set[int], nice: int) -> None:
     # Inherited from the loop: a real-time policy and its CPU pinning. Drop both.
     with contextlib.suppress(AttributeError, OSError):
         os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
@@ -283,8 +283,11 @@ class BatchCounts:
             print(f"cabs-rig recorder: {what}{more}", file=sys.stderr, flush=True)
 
 
-def process_batch(sink: McapSink, payload: bytes, counts: BatchCounts) -> None:
-    """Write one pickled batch (see :mod:`cabs_rig.recording._wire`) to ``sink``; never raises."""
+def process_batch(sink: McapSink, payload: bytes, counts: BatchCounts, feed: Any = None) -> None:
+    """Write one pickled batch (see :mod:`cabs_rig.recording._wire`) to ``sink``; never raises.
+
+    ``feed`` (a :class:`cabs_rig.dashboard.feed.Feed`) also gets every record of the loop's.
+    """
     try:
         batch = pickle.loads(payload)
     except Exception as err:
@@ -302,6 +305,8 @@ def process_batch(sink: McapSink, payload: bytes, counts: BatchCounts) -> None:
                 sink.frame(layout.TOPIC_CAN_RX, *rec[1:])
             elif tag == record:
                 sink.record(rec[2], rec[1], rec[3])
+                if feed is not None:
+                    feed.record(rec[2], rec[1], rec[3])
             else:
                 raise ValueError(f"unknown record tag {tag!r}")
         except Exception as err:  # one bad record must not cost the recording
@@ -310,24 +315,41 @@ def process_batch(sink: McapSink, payload: bytes, counts: BatchCounts) -> None:
 
 
 def run(batches: _Batches, sink: McapSink, counts: BatchCounts, flush_interval_s: float,
-        rest: Sequence[bytes] = ()) -> None:
-    """Write batches until EOF or SIGTERM, flushing every ``flush_interval_s``."""
+        rest: Sequence[bytes] = (), feed: Any = None) -> None:
+    """Write batches until EOF or SIGTERM, flushing every ``flush_interval_s`` (and feeding
+    the dashboard, if ``feed``, at its own interval)."""
     for payload in rest:
-        process_batch(sink, payload, counts)
+        process_batch(sink, payload, counts, feed)
     next_flush = time.monotonic() + flush_interval_s
     while not batches.eof and not _Stop.requested:
-        if batches.read(next_flush - time.monotonic()):
-            for payload in batches.take():
-                process_batch(sink, payload, counts)
         now = time.monotonic()
+        wait = next_flush - now if feed is None else min(next_flush - now, feed.timeout(now))
+        if batches.read(wait):
+            for payload in batches.take():
+                process_batch(sink, payload, counts, feed)
+        now = time.monotonic()
+        if feed is not None:
+            feed.send(now)
         if now >= next_flush:
             sink.flush()
             next_flush = now + flush_interval_s
     for payload in batches.take():
-        process_batch(sink, payload, counts)
+        process_batch(sink, payload, counts, feed)
     if batches.eof and batches.leftover:
         counts.bad_batches += 1
         counts.error(f"last batch lost: the stream ended {batches.leftover} bytes into it")
+
+
+def _feed(path: str, out: Path, header: dict[str, Any]) -> Any:
+    """The dashboard's feed, or None if it cannot be made (the recording never depends on it)."""
+    try:
+        from cabs_rig.dashboard.feed import Feed
+
+        config = next((d for n, _, d in header["attachments"] if n == layout.ATTACHMENT_CONFIG), None)
+        return Feed(path, source=str(out), metadata=header["metadata"], config_yaml=config)
+    except Exception as err:  # noqa: BLE001
+        print(f"cabs-rig recorder: no dashboard feed: {type(err).__name__}: {err}", file=sys.stderr, flush=True)
+        return None
 
 
 def _parse(argv: Sequence[str] | None) -> argparse.Namespace:
@@ -340,6 +362,7 @@ def _parse(argv: Sequence[str] | None) -> argparse.Namespace:
     p.add_argument("--compression", choices=sorted(COMPRESSIONS), default="zstd")
     p.add_argument("--avoid-cpus", default="", help="comma-separated CPUs to stay off (the loop's)")
     p.add_argument("--nice", type=int, default=5)
+    p.add_argument("--feed", metavar="SOCKET", help="also feed the dashboard server at this Unix socket")
     return p.parse_args(argv)
 
 
@@ -347,7 +370,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = _parse(argv)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, _Stop.handler)
-    _leave_the_loop_alone({int(c) for c in args.avoid_cpus.split(",") if c.strip()}, args.nice)
+    leave_the_loop_alone({int(c) for c in args.avoid_cpus.split(",") if c.strip()}, args.nice)
     out = sys.stdout.buffer
     batches = _Batches(sys.stdin.fileno())
     try:
@@ -363,12 +386,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     _say(out, _wire.READY)
     counts = BatchCounts()
     code = 0
+    feed = _feed(args.feed, sink.path, header) if args.feed else None
     try:
-        run(batches, sink, counts, args.flush_interval, header["_rest"])
+        run(batches, sink, counts, args.flush_interval, header["_rest"], feed)
     except Exception as err:
         counts.error(f"internal error: {type(err).__name__}: {err}")
         code = int(Reason.INTERNAL)
     finally:
+        if feed is not None:
+            with contextlib.suppress(Exception):
+                feed.close()
         try:
             sink.finish()
         except Exception as err:
@@ -381,6 +408,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     report = {"messages": sink.messages, "frames": sink.frames, "records": sink.records,
               "batches": counts.batches, "bad_batches": counts.bad_batches, "bad_records": counts.bad_records,
               "undecodable_frames": sink.undecodable_frames, "chunks_flushed": sink.chunks_flushed, "bytes": size}
+    if feed is not None:
+        report.update(feed_sent=feed.sent, feed_dropped=feed.dropped)
     _say(out, json.dumps(report).encode())
     return code
 

@@ -1,0 +1,112 @@
+"""The writer's side of the dashboard: rows and events to the server, never waiting.
+
+The recording's writer process already receives every record of the loop; with
+``--feed SOCKET`` it also passes them through a :class:`~cabs_rig.dashboard.series.SeriesBuilder`
+and, every :data:`SEND_INTERVAL_S`, sends what is new to the dashboard server as one
+datagram on a Unix socket (``SOCK_DGRAM``, non-blocking). A datagram the server's queue
+does not take is dropped and counted (the count rides on the next one); a server that is
+gone ends the feed, never the recording. The loop makes no second copy of anything.
+
+A datagram is JSON: ``{"v": 1, "source": ..., "rows": [...], "events": [...],
+"phase": ..., "missed": int, "cycles": int, "dropped": int}``, the first of a recording
+also ``"start": {"path", "metadata"}``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import socket
+import time
+from typing import Any
+
+from cabs_rig.dashboard.series import SeriesBuilder
+
+__all__ = ["MAX_ROWS", "SEND_INTERVAL_S", "Feed", "wheel_radius_and_rate"]
+
+SEND_INTERVAL_S = 0.05  # 20 Hz into the server, which sends at 10 Hz: a browser never waits on the feed
+MAX_ROWS = 400  # rows a datagram (about 40 kB of JSON), well under the socket's 208 kB
+
+
+def wheel_radius_and_rate(config_yaml: bytes | None) -> tuple[float | None, float]:
+    """``wheel.radius_m`` and ``loop.rate_hz`` of a recording's config attachment (``None``, 1000 if absent)."""
+    if not config_yaml:
+        return None, 1000.0
+    try:
+        import yaml
+
+        cfg = yaml.safe_load(config_yaml)
+        r = float(cfg["wheel"]["radius_m"])
+    except Exception:  # noqa: BLE001 - a config we cannot read costs the wheel's rim speed, nothing else
+        return None, 1000.0
+    try:
+        rate = float(cfg["loop"]["rate_hz"])
+    except Exception:  # noqa: BLE001
+        rate = 1000.0
+    return r, rate
+
+
+class Feed:
+    """Sends a recording's rows and events to the server at ``path`` (see the module docstring)."""
+
+    def __init__(self, path: str, *, source: str, metadata: dict[str, str], config_yaml: bytes | None) -> None:
+        radius, rate = wheel_radius_and_rate(config_yaml)
+        self.builder = SeriesBuilder(radius, rate)
+        self.source = source
+        self.sent = 0
+        self.dropped = 0
+        self.alive = True
+        self._start: dict[str, Any] | None = {"path": source, "metadata": dict(metadata)}
+        self._next = 0.0
+        self._sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+        self._sock.setblocking(False)
+        try:
+            self._sock.connect(path)
+        except OSError:
+            self._dead()
+
+    def _dead(self) -> None:
+        self.alive = False
+        with contextlib.suppress(OSError):
+            self._sock.close()
+
+    def record(self, topic: str, t_ns: int, msg: Any) -> None:
+        if self.alive:
+            self.builder.record(topic, t_ns, msg)
+
+    def timeout(self, now: float) -> float:
+        """Seconds until the next send is due."""
+        return max(0.0, self._next - now) if self.alive else 3600.0
+
+    def send(self, now: float | None = None, *, final: bool = False) -> None:
+        """Send what is new if a send is due (always when ``final``); never raises, never waits."""
+        if not self.alive:
+            return
+        now = time.monotonic() if now is None else now
+        if now < self._next and not final:
+            return
+        self._next = now + SEND_INTERVAL_S
+        b = self.builder
+        rows, events = b.take()
+        if len(rows) > MAX_ROWS:  # a fast run hands over minutes a second: thin it to what a datagram holds
+            step = -(-len(rows) // MAX_ROWS)
+            rows = rows[::step]
+        msg: dict[str, Any] = {"v": 1, "source": self.source, "rows": rows, "events": events, "phase": b.phase,
+                               "missed": b.missed, "cycles": b.cycles, "dropped": self.dropped, "final": final}
+        if self._start is not None:
+            msg["start"] = self._start
+        try:
+            self._sock.send(json.dumps(msg, separators=(",", ":")).encode())
+        except BlockingIOError:  # the server's queue is full: these rows are lost, and counted
+            self.dropped += 1
+            b.events[:0] = events  # the events wait for the next datagram: the history stays whole
+            return
+        except OSError:  # the server is gone (or the datagram too big): the recording goes on without it
+            self._dead()
+            return
+        self._start = None
+        self.sent += 1
+
+    def close(self) -> None:
+        self.send(final=True)
+        self._dead()

@@ -1,0 +1,146 @@
+"""The dashboard server as a process beside the loop (``run``/``campaign --dashboard``).
+
+:class:`Dashboard` starts :mod:`cabs_rig.dashboard.server` in its own process (its own
+process group, normal scheduling, off the loop's CPUs, niced), waits until it listens,
+and hands the recording's writer the server's feed socket (in a private folder). The
+loop itself never talks to it. :meth:`Dashboard.close` lets the last update reach the
+browsers, then stops the server and returns its counts.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import IO, Any
+
+from cabs_rig.dashboard.server import ANY_ADDRESS, BROADCAST_INTERVAL_S, CAMPAIGN_POLL_S, LOOPBACK_NAMES, parse_bind
+from cabs_rig.errors import UsageError
+
+__all__ = ["START_TIMEOUT_S", "Dashboard", "exposure_warning"]
+
+START_TIMEOUT_S = 300.0  # an emulated VM imports aiohttp 30 times slower
+STOP_TIMEOUT_S = 10.0
+
+
+def _is_loopback(host: str) -> bool:
+    import ipaddress
+
+    if host.lower() in LOOPBACK_NAMES:
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
+
+
+def exposure_warning(host: str, port: int) -> str | None:
+    """The warning for a server bound beyond this machine (``None`` on loopback)."""
+    if _is_loopback(host):
+        return None
+    who = ("anyone on every network this machine is on" if host in ANY_ADDRESS
+           else f"anyone who can reach {host}")
+    return (f"warning: the dashboard on {host or '*'}:{port} can be seen by {who}: it has no login and shows the rig "
+            f"live (it takes no commands). Bind 127.0.0.1 (the default) and use an SSH tunnel to watch from "
+            f"elsewhere.")
+
+
+class Dashboard:
+    """One dashboard server process. ``spec`` is ``[HOST:]PORT``; ``campaign`` a
+    ``campaign.json`` whose progress the page shows. Raises :class:`UsageError` for a bad
+    spec, and from :meth:`start` when the server cannot listen (e.g. the port is taken)."""
+
+    def __init__(self, spec: str, *, campaign: Path | None = None, status: IO[str] | None = None) -> None:
+        try:
+            self.host, self.port = parse_bind(spec)
+        except ValueError as err:
+            raise UsageError(f"--dashboard {err}") from err
+        self.campaign = campaign
+        self.status = status if status is not None else sys.stderr
+        self.url: str | None = None
+        self.feed: str | None = None
+        self.stats: dict[str, Any] | None = None
+        self._dir: str | None = None
+        self._proc: subprocess.Popen[bytes] | None = None
+
+    def start(self) -> Dashboard:
+        warning = exposure_warning(self.host, self.port)
+        if warning:
+            print(warning, file=self.status, flush=True)
+        self._dir = tempfile.mkdtemp(prefix="cabs-rig-dashboard-")  # mode 0700: only this user can feed it
+        self.feed = str(Path(self._dir) / "feed.sock")
+        bind = f"[{self.host}]:{self.port}" if ":" in self.host else f"{self.host}:{self.port}"
+        cmd = [sys.executable, "-m", "cabs_rig.dashboard.server", "--bind", bind, "--feed", self.feed,
+               "--ignore-sigint"]
+        if self.campaign is not None:
+            cmd += ["--campaign", str(self.campaign)]
+        with contextlib.suppress(AttributeError, OSError):
+            mine = os.sched_getaffinity(0)
+            if mine != set(range(os.cpu_count() or 1)):
+                cmd += ["--avoid-cpus", ",".join(map(str, sorted(mine)))]
+        from cabs_rig.recording._wire import read_line
+        from cabs_rig.recording.recorder import child_env
+
+        try:
+            self._proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stdin=subprocess.DEVNULL, env=child_env(),
+                                          close_fds=True, process_group=0)
+        except OSError as err:
+            self._cleanup()
+            raise UsageError(f"cannot start the dashboard: {err}") from err
+        assert self._proc.stdout is not None
+        line = read_line(self._proc.stdout.fileno(), START_TIMEOUT_S)
+        if not line.startswith(b"{"):
+            self.close()
+            text = line.decode(errors="replace").removeprefix("error: ")
+            raise UsageError(text or f"the dashboard did not start (exit code {self._proc.returncode})")
+        info = json.loads(line)
+        self.url, self.port = info["url"], int(info["port"])
+        print(f"dashboard: {self.url} (watch-only)", file=self.status, flush=True)
+        return self
+
+    @property
+    def pid(self) -> int | None:
+        return self._proc.pid if self._proc is not None else None
+
+    def close(self, linger_s: float = 3 * BROADCAST_INTERVAL_S) -> dict[str, Any] | None:
+        """Let the last update go out (``linger_s``; with a campaign, two of its polls), stop the
+        server, return its counts."""
+        proc = self._proc
+        if proc is not None and proc.poll() is None:
+            time.sleep(max(0.0, linger_s, 2 * CAMPAIGN_POLL_S if self.campaign is not None else 0.0))
+            with contextlib.suppress(ProcessLookupError):
+                proc.send_signal(signal.SIGTERM)
+            try:
+                out, _ = proc.communicate(timeout=STOP_TIMEOUT_S)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                out, _ = proc.communicate()
+            for line in reversed((out or b"").splitlines()):
+                with contextlib.suppress(ValueError):
+                    got = json.loads(line)
+                    if isinstance(got, dict) and "stats" in got:
+                        self.stats = got["stats"]
+                        break
+        elif proc is not None and proc.stdout is not None:
+            proc.stdout.close()
+            proc.wait()
+        self._cleanup()
+        return self.stats
+
+    def _cleanup(self) -> None:
+        if self._dir is not None:
+            shutil.rmtree(self._dir, ignore_errors=True)
+            self._dir = None
+
+    def __enter__(self) -> Dashboard:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()

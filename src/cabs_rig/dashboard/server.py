@@ -1,0 +1,481 @@
+"""The dashboard's web server: its own process, watch-only, fed by the recording's writer.
+
+Run as ``python -m cabs_rig.dashboard.server --bind HOST:PORT --feed SOCKET`` by
+:class:`~cabs_rig.dashboard.process.Dashboard` (``run``/``campaign --dashboard``), or
+in-process by ``cabs-rig view LOG.mcap`` (``--recording``). aiohttp serves:
+
+- ``GET /`` and the page's own files (a fixed list from the package data: the page, its
+  script and style, uPlot and uPlot's licence); every other path is 404;
+- ``GET /ws``: the stream, WebSocket, JSON text messages. First ``hello``: the columns and
+  units, the rows of the ring buffer (the last ``--window`` seconds), the phase, the
+  whole event history (so a late browser still sees ``armed``), the campaign; then an
+  ``update`` every :data:`BROADCAST_INTERVAL_S` with what is new, numbered by ``seq``.
+  Each browser has its own queue of :data:`CLIENT_QUEUE` updates; a browser that falls
+  further behind loses updates (counted, and seen as gaps in ``seq``), never holding up
+  the server or the feed. What a browser sends is ignored: the page can only watch (the
+  emergency stop is a hardware function).
+
+Against DNS rebinding every request's ``Host`` header must name this server (a loopback
+name when bound to loopback; the bound address, an IP literal or this machine's own name
+otherwise), else 421; a WebSocket whose ``Origin`` is not this server's is refused (403).
+Responses carry a strict Content-Security-Policy (everything from this server only).
+
+On start it prints one JSON line to stdout (``{"url", "host", "port"}``) or ``error: ...``
+and exits 2 (e.g. the port is taken); on SIGTERM it stops and prints its counts as a last
+JSON line (``{"stats": {...}}``). SIGINT is ignored when ``--ignore-sigint`` (started
+beside a loop, whose Ctrl-C is not the server's).
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import contextlib
+import ipaddress
+import json
+import os
+import signal
+import socket
+import sys
+import time
+from collections import deque
+from collections.abc import Sequence
+from importlib import resources
+from pathlib import Path
+from typing import Any
+from urllib.parse import urlsplit
+
+from aiohttp import WSMsgType, web
+
+from cabs_rig.dashboard.series import COLUMNS
+
+__all__ = ["BROADCAST_INTERVAL_S", "CLIENT_QUEUE", "FILES", "State", "host_allowed", "main", "make_app"]
+
+BROADCAST_INTERVAL_S = 0.1  # 10 Hz to every browser
+CLIENT_QUEUE = 20  # updates (2 s) a browser may fall behind before it loses some
+HISTORY_EVENTS = 5000  # events kept for a late browser (a campaign's stops have a handful each)
+CAMPAIGN_POLL_S = 0.5
+DEFAULT_WINDOW_S = 120.0
+RECV_BUFFER = 4 << 20
+
+#: URL path -> (package-data file, content type): everything the server serves besides /ws.
+FILES: dict[str, tuple[str, str]] = {
+    "/": ("index.html", "text/html; charset=utf-8"),
+    "/app.js": ("app.js", "text/javascript; charset=utf-8"),
+    "/dashboard.css": ("dashboard.css", "text/css; charset=utf-8"),
+    "/uPlot.iife.min.js": ("uPlot.iife.min.js", "text/javascript; charset=utf-8"),
+    "/uPlot.min.css": ("uPlot.min.css", "text/css; charset=utf-8"),
+    "/LICENSE-uPlot.txt": ("LICENSE-uPlot.txt", "text/plain; charset=utf-8"),
+}
+HEADERS = {
+    "Content-Security-Policy": "default-src 'self'; connect-src 'self'; img-src 'self' data:; "
+                               "frame-ancestors 'none'; base-uri 'none'; form-action 'none'",
+    "X-Content-Type-Options": "nosniff",
+    "X-Frame-Options": "DENY",
+    "Referrer-Policy": "no-referrer",
+    "Cache-Control": "no-store",
+}
+LOOPBACK_NAMES = frozenset({"localhost", "127.0.0.1", "::1"})
+ANY_ADDRESS = frozenset({"", "0.0.0.0", "::"})
+
+
+def _split_host(value: str) -> tuple[str, int | None] | None:
+    """``name[:port]`` or ``[v6][:port]`` -> (lower-case name without brackets, port)."""
+    value = value.strip().lower()
+    if not value:
+        return None
+    if value.startswith("["):
+        end = value.find("]")
+        if end < 0:
+            return None
+        name, rest = value[1:end], value[end + 1:]
+    else:
+        name, _, port_text = value.partition(":")
+        rest = ":" + port_text if port_text else ""
+    if rest and not rest.startswith(":"):
+        return None
+    try:
+        port = int(rest[1:]) if rest else None
+    except ValueError:
+        return None
+    return name, port
+
+
+def _is_ip(name: str) -> bool:
+    try:
+        ipaddress.ip_address(name)
+    except ValueError:
+        return False
+    return True
+
+
+def host_allowed(value: str | None, bind_host: str, port: int) -> bool:
+    """Whether an HTTP ``Host`` header names this server (see the module docstring)."""
+    parsed = _split_host(value or "")
+    if parsed is None:
+        return False
+    name, p = parsed
+    if p not in (None, port) or (p is None and port != 80):
+        return False
+    bind = bind_host.strip("[]").lower()
+    if name in LOOPBACK_NAMES:
+        return bind in LOOPBACK_NAMES or bind in ANY_ADDRESS or _is_loopback(bind)
+    if bind in ANY_ADDRESS:
+        return _is_ip(name) or name in {socket.gethostname().lower(), socket.getfqdn().lower()}
+    return name == bind
+
+
+def _is_loopback(name: str) -> bool:
+    try:
+        return ipaddress.ip_address(name).is_loopback
+    except ValueError:
+        return False
+
+
+def origin_allowed(origin: str | None, host: str | None, bind_host: str, port: int) -> bool:
+    """A WebSocket's ``Origin``: none (not a browser) or this very server, over http."""
+    if origin is None:
+        return True
+    parts = urlsplit(origin)
+    return (parts.scheme == "http" and bool(parts.netloc) and parts.netloc.lower() == (host or "").lower()
+            and host_allowed(parts.netloc, bind_host, port))
+
+
+class State:
+    """What the page shows: the ring of rows, phase and event history, the campaign."""
+
+    def __init__(self, window_s: float = DEFAULT_WINDOW_S, mode: str = "live") -> None:
+        self.window_s = float(window_s)
+        self.mode = mode
+        self.rows: deque[list[Any]] = deque()
+        self.events: deque[dict[str, Any]] = deque(maxlen=HISTORY_EVENTS)
+        self.phases: list[dict[str, Any]] = []  # every phase change: {t, phase, source}
+        self.phase: str | None = None
+        self.sources: list[dict[str, Any]] = []
+        self.missed = 0
+        self.cycles = 0
+        self.feed_dropped: dict[str, int] = {}
+        self.datagrams = 0
+        self.bad_datagrams = 0
+        self.campaign: dict[str, Any] | None = None
+        self.ended = False
+        self.seq = 0
+        self._new_rows: list[list[Any]] = []
+        self._new_events: list[dict[str, Any]] = []
+        self._campaign_dirty = False
+        self._dirty = False
+        self.view_window_s = 30.0  # the page's window over the rows (view: the slider's span)
+        self.warnings: list[str] = []
+
+    # --- in: the feed ---------------------------------------------------------------------
+    def ingest(self, msg: dict[str, Any]) -> None:
+        self.datagrams += 1
+        source = str(msg.get("source") or "")
+        start = msg.get("start")
+        if isinstance(start, dict):
+            self.sources.append({"path": source, "metadata": start.get("metadata") or {}, "t_wall": time.time()})
+            self.ended = False
+        rows = msg.get("rows") or []
+        if rows:
+            self.rows.extend(rows)
+            self._new_rows.extend(rows)
+            newest = rows[-1][0]
+            while self.rows and self.rows[0][0] < newest - self.window_s:
+                self.rows.popleft()
+        for e in msg.get("events") or []:
+            e = dict(e, source=source)
+            self.events.append(e)
+            self._new_events.append(e)
+            if e.get("kind") == "phase" and e.get("phase") != (self.phases[-1]["phase"] if self.phases else None):
+                self.phases.append({"t": e.get("t"), "phase": e.get("phase"), "source": source})
+        if msg.get("phase"):
+            self.phase = msg["phase"]
+        self.missed = int(msg.get("missed") or 0)
+        self.cycles = int(msg.get("cycles") or 0)
+        self.feed_dropped[source] = int(msg.get("dropped") or 0)
+        if msg.get("final"):
+            self.ended = True
+        self._dirty = True
+
+    def set_campaign(self, data: dict[str, Any]) -> None:
+        self.campaign = campaign_view(data)
+        self._campaign_dirty = self._dirty = True
+
+    # --- out: the browsers ----------------------------------------------------------------
+    def _status(self) -> dict[str, Any]:
+        return {"phase": self.phase, "missed": self.missed, "cycles": self.cycles, "ended": self.ended,
+                "feed_dropped": sum(self.feed_dropped.values()), "source": self.sources[-1] if self.sources else None}
+
+    def hello(self) -> dict[str, Any]:
+        return {"type": "hello", "mode": self.mode, "seq": self.seq,
+                "window_s": self.window_s if self.window_s < float("inf") else None,
+                "columns": [{"key": k, "unit": u, "label": lab} for k, u, lab in COLUMNS],
+                "rows": list(self.rows), "events": list(self.events), "phases": self.phases,
+                "campaign": self.campaign, "view_window_s": self.view_window_s, "warnings": self.warnings,
+                **self._status()}
+
+    def update(self) -> dict[str, Any]:
+        """What is new since the last update (sent even when nothing is: the page sees it is live)."""
+        self.seq += 1
+        msg: dict[str, Any] = {"type": "update", "seq": self.seq, "rows": self._new_rows,
+                               "events": self._new_events, "phases": self.phases, **self._status()}
+        if self._campaign_dirty:
+            msg["campaign"] = self.campaign
+        self._new_rows, self._new_events = [], []
+        self._campaign_dirty = self._dirty = False
+        return msg
+
+
+def campaign_view(data: dict[str, Any]) -> dict[str, Any]:
+    """The part of a ``campaign.json`` the page shows: title, counts, verdict, each stop's verdicts."""
+    stops = []
+    for s in data.get("stops") or []:
+        verdicts = {name: {k: v.get(k) for k in ("result", "value", "limit", "margin", "unit") if k in v}
+                    for name, v in (s.get("verdicts") or {}).items() if isinstance(v, dict)}
+        stops.append({"key": s.get("key"), "status": s.get("status"), "verdicts": verdicts})
+    return {"title": data.get("campaign"), "verdict": data.get("verdict"), "counts": data.get("counts"),
+            "mode": data.get("mode"), "stops": stops}
+
+
+class _Client:
+    def __init__(self, ws: web.WebSocketResponse) -> None:
+        self.ws = ws
+        self.queue: asyncio.Queue[str] = asyncio.Queue(CLIENT_QUEUE)
+        self.sent = 0
+        self.dropped = 0
+
+
+def _static(name: str) -> bytes:
+    return resources.files("cabs_rig").joinpath("data", "dashboard", name).read_bytes()
+
+
+def make_app(state: State, bind_host: str, port: int) -> web.Application:
+    """The aiohttp application (``port`` is the one the Host header must name)."""
+    clients: set[_Client] = set()
+    counts = {"updates": 0, "sent": 0, "dropped": 0, "browsers": 0, "refused_host": 0, "refused_origin": 0}
+    files = {path: (_static(name), ctype) for path, (name, ctype) in FILES.items()}
+
+    @web.middleware
+    async def guard(request: web.Request, handler: Any) -> web.StreamResponse:
+        if not host_allowed(request.headers.get("Host"), bind_host, app["bound"]["port"]):
+            counts["refused_host"] += 1
+            return web.Response(status=421, text="misdirected request: this server does not answer to that Host\n")
+        resp: web.StreamResponse = await handler(request)
+        if not isinstance(resp, web.WebSocketResponse):
+            resp.headers.update(HEADERS)
+        return resp
+
+    async def page(request: web.Request) -> web.Response:
+        body, ctype = files[request.path]
+        return web.Response(body=body, headers={"Content-Type": ctype})
+
+    async def stream(request: web.Request) -> web.StreamResponse:
+        if not origin_allowed(request.headers.get("Origin"), request.headers.get("Host"), bind_host,
+                              app["bound"]["port"]):
+            counts["refused_origin"] += 1
+            return web.Response(status=403, text="forbidden: a page from another origin\n")
+        ws = web.WebSocketResponse(heartbeat=10.0, max_msg_size=4096)
+        await ws.prepare(request)
+        client = _Client(ws)
+        clients.add(client)
+        counts["browsers"] += 1
+        sender = asyncio.create_task(_send(client))
+        try:
+            await ws.send_str(json.dumps(state.hello(), separators=(",", ":")))
+            async for msg in ws:  # watch-only: whatever a browser sends is read and ignored
+                if msg.type == WSMsgType.ERROR:
+                    break
+        finally:
+            clients.discard(client)
+            sender.cancel()
+            counts["sent"] += client.sent
+            counts["dropped"] += client.dropped
+        return ws
+
+    async def _send(client: _Client) -> None:
+        with contextlib.suppress(asyncio.CancelledError, ConnectionError, RuntimeError):
+            while True:
+                text = await client.queue.get()
+                await client.ws.send_str(text)
+                client.sent += 1
+
+    async def broadcast() -> None:
+        while True:
+            await asyncio.sleep(BROADCAST_INTERVAL_S)
+            if state.mode != "live":
+                continue
+            text = json.dumps(state.update(), separators=(",", ":"))
+            counts["updates"] += 1
+            for c in list(clients):
+                try:
+                    c.queue.put_nowait(text)
+                except asyncio.QueueFull:  # a slow browser: this update is lost to it, and counted
+                    c.dropped += 1
+
+    async def on_startup(app: web.Application) -> None:
+        app["broadcast"] = asyncio.create_task(broadcast())
+
+    async def on_shutdown(app: web.Application) -> None:  # before the server waits for handlers to end
+        app["broadcast"].cancel()
+        for c in list(clients):  # each handler adds its client's counts as it ends
+            with contextlib.suppress(Exception):
+                await c.ws.close()
+        clients.clear()
+
+    app = web.Application(middlewares=[guard], client_max_size=4096)
+    app["bound"] = {"port": port}  # the port actually bound (PORT 0), set once listening
+    app["counts"] = counts
+    for path in FILES:
+        app.router.add_get(path, page)
+    app.router.add_get("/ws", stream)
+    app.on_startup.append(on_startup)
+    app.on_shutdown.append(on_shutdown)
+    return app
+
+
+def _receive(sock: socket.socket, state: State) -> None:
+    while True:
+        try:
+            data = sock.recv(1 << 20)
+        except (BlockingIOError, InterruptedError):
+            return
+        except OSError:
+            return
+        try:
+            msg = json.loads(data)
+            if not isinstance(msg, dict):
+                raise ValueError("not an object")
+            state.ingest(msg)
+        except Exception:  # noqa: BLE001 - a bad datagram costs that update only
+            state.bad_datagrams += 1
+
+
+async def _watch_campaign(path: Path, state: State) -> None:
+    seen: float | None = None
+    while True:
+        with contextlib.suppress(OSError, ValueError):
+            mtime = path.stat().st_mtime_ns
+            if mtime != seen:
+                data = json.loads(path.read_text())  # written atomically: never half a file
+                seen = mtime
+                if isinstance(data, dict):
+                    state.set_campaign(data)
+        await asyncio.sleep(CAMPAIGN_POLL_S)
+
+
+def parse_bind(spec: str) -> tuple[str, int]:
+    """``[HOST:]PORT`` -> (host, port), host 127.0.0.1 when not given; raises ValueError."""
+    spec = spec.strip()
+    if spec.isdigit():
+        host, port_text = "127.0.0.1", spec
+    elif spec.startswith("["):
+        end = spec.find("]:")
+        if end < 0:
+            raise ValueError(f"{spec!r}: give [HOST:]PORT, an IPv6 host in brackets, e.g. [::1]:8765")
+        host, port_text = spec[1:end], spec[end + 2:]
+    else:
+        host, sep, port_text = spec.rpartition(":")
+        if not sep or not host:
+            raise ValueError(f"{spec!r}: give [HOST:]PORT, e.g. 8765 or 127.0.0.1:8765")
+    if not port_text.isdigit() or not 0 <= int(port_text) <= 65535:
+        raise ValueError(f"{spec!r}: the port must be 0..65535 (0: any free port)")
+    return host, int(port_text)
+
+
+def url_of(host: str, port: int) -> str:
+    shown = "127.0.0.1" if host in ANY_ADDRESS else host
+    return f"http://[{shown}]:{port}/" if ":" in shown else f"http://{shown}:{port}/"
+
+
+async def serve(state: State, host: str, port: int, *, feed: str | None = None, campaign: Path | None = None,
+                ready: Any = None, stop: asyncio.Event | None = None) -> dict[str, Any]:
+    """Serve until ``stop`` is set; ``ready(url, port)`` is called once bound. Returns the counts."""
+    loop = asyncio.get_running_loop()
+    sock = None
+    if feed:
+        sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+        with contextlib.suppress(OSError):
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RECV_BUFFER)
+        sock.bind(feed)
+        sock.setblocking(False)
+        loop.add_reader(sock.fileno(), _receive, sock, state)
+    app = make_app(state, host, port)
+    runner = web.AppRunner(app, access_log=None, handle_signals=False, shutdown_timeout=2.0)
+    await runner.setup()
+    site = web.TCPSite(runner, host, port, reuse_address=True)
+    tasks = []
+    try:
+        await site.start()
+        bound = port
+        for sock_ in getattr(site._server, "sockets", None) or ():  # PORT 0: the one the kernel gave
+            bound = sock_.getsockname()[1]
+            break
+        app["bound"]["port"] = bound
+        if campaign is not None:
+            tasks.append(asyncio.create_task(_watch_campaign(campaign, state)))
+        if ready is not None:
+            ready(url_of(host, bound), bound)
+        await (stop or asyncio.Event()).wait()
+    finally:
+        for t in tasks:
+            t.cancel()
+        if sock is not None:
+            loop.remove_reader(sock.fileno())
+            sock.close()
+        await runner.cleanup()
+    counts = dict(app["counts"])
+    counts.update(datagrams=state.datagrams, bad_datagrams=state.bad_datagrams,
+                  feed_dropped=sum(state.feed_dropped.values()), events=len(state.events))
+    return counts
+
+
+def _parse(argv: Sequence[str] | None) -> argparse.Namespace:
+    p = argparse.ArgumentParser(prog="python -m cabs_rig.dashboard.server",
+                                description="Serve the cabs-rig dashboard (watch-only).")
+    p.add_argument("--bind", default="127.0.0.1:8765", help="[HOST:]PORT (default %(default)s)")
+    p.add_argument("--feed", metavar="SOCKET", help="the Unix datagram socket the writer feeds")
+    p.add_argument("--campaign", type=Path, metavar="campaign.json", help="show this campaign's progress")
+    p.add_argument("--window", type=float, default=DEFAULT_WINDOW_S, help="seconds of rows kept (default %(default)s)")
+    p.add_argument("--ignore-sigint", action="store_true")
+    p.add_argument("--avoid-cpus", default="", help="comma-separated CPUs to stay off (the loop's)")
+    p.add_argument("--nice", type=int, default=5)
+    return p.parse_args(argv)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = _parse(argv)
+    from cabs_rig.recording.writer import leave_the_loop_alone
+
+    leave_the_loop_alone({int(c) for c in args.avoid_cpus.split(",") if c.strip()}, args.nice)
+    if args.ignore_sigint:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        host, port = parse_bind(args.bind)
+    except ValueError as err:
+        print(f"error: --dashboard {err}", flush=True)
+        return 2
+    state = State(args.window)
+
+    async def go() -> dict[str, Any]:
+        stop = asyncio.Event()
+        loop = asyncio.get_running_loop()
+        loop.add_signal_handler(signal.SIGTERM, stop.set)
+
+        def ready(url: str, bound: int) -> None:
+            print(json.dumps({"url": url, "host": host, "port": bound}), flush=True)
+
+        return await serve(state, host, port, feed=args.feed, campaign=args.campaign, ready=ready, stop=stop)
+
+    try:
+        counts = asyncio.run(go())
+    except OSError as err:
+        print(f"error: dashboard: cannot serve on {args.bind}: {err.strerror or err}", flush=True)
+        return 2
+    print(json.dumps({"stats": counts}), flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    with contextlib.suppress(BrokenPipeError):
+        sys.exit(main())
+    os._exit(0)
