@@ -133,7 +133,11 @@ def bad(recorded: tuple[Path, dict[str, Any]], tmp_path_factory: pytest.TempPath
 
     with open(src, "rb") as f:
         chunks = make_reader(f).get_summary().chunk_indexes
-    ci = chunks[len(chunks) // 2]
+    # the largest chunk: every channel is in it, and its middle is surely in its compressed
+    # records (a chunk ended by the flush timer may hold a message or two, whose middle is
+    # its header: the damage would then not always show)
+    ci = max(chunks, key=lambda c: c.chunk_length)
+    assert ci.chunk_length > 4096
     mid = ci.chunk_start_offset + ci.chunk_length // 2  # inside a finished file's compressed records
     flipped = bytearray(data)
     flipped[mid:mid + 64] = bytes(b ^ 0xFF for b in flipped[mid:mid + 64])
