@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import contextlib
 import json
-import math
 import os
 import signal
 import sys
@@ -45,22 +44,13 @@ def _utc() -> str:
     return time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
 
 
-def _clean(obj: Any) -> Any:
-    """JSON-ready: NaN and inf become null (campaign.json is strict JSON)."""
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, dict):
-        return {str(k): _clean(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_clean(v) for v in obj]
-    return obj
-
-
 def write_json_atomic(path: Path, data: dict[str, Any]) -> None:
     """Write ``path`` so that a crash leaves the old file or the new one, never half."""
+    from cabs_rig.recording.channels import json_ready
+
     tmp = path.with_name(path.name + ".tmp")
     with open(tmp, "w") as f:
-        json.dump(_clean(data), f, indent=1, allow_nan=False)
+        json.dump(json_ready(data), f, indent=1, allow_nan=False)  # strict JSON
         f.write("\n")
         f.flush()
         os.fsync(f.fileno())

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 from pathlib import Path
 from typing import Any
@@ -141,22 +140,14 @@ def run(args: argparse.Namespace) -> int:
     if out_dir is not None:
         write_outputs(out_dir, result)
     if args.json:
-        print_json(_json_ready(result))
+        from cabs_rig.recording.channels import json_ready
+
+        print_json(json_ready(result))
     else:
         print(text_table(result))
         if out_dir is not None:
             print(f"wrote {out_dir / 'robustness.json'}, robustness.md, tornado.png, envelope.png")
     return 0
-
-
-def _json_ready(obj: Any) -> Any:
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, dict):
-        return {str(k): _json_ready(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_json_ready(v) for v in obj]
-    return obj
 
 
 def _pct(v: float | None) -> str:
@@ -240,10 +231,11 @@ def text_table(r: dict[str, Any]) -> str:
 
 def write_outputs(folder: Path, r: dict[str, Any]) -> None:
     from cabs_rig.outputs import make_parent
+    from cabs_rig.recording.channels import json_ready
     from cabs_rig.sim.outputs import _pyplot, save_figure
 
     make_parent(folder / "x")
-    (folder / "robustness.json").write_text(json.dumps(_json_ready(r), indent=1, allow_nan=False) + "\n")
+    (folder / "robustness.json").write_text(json.dumps(json_ready(r), indent=1, allow_nan=False) + "\n")
     md = ["# How robust the findings are", "", *[f"- {s}" for s in r["plain_words"]], ""]
     if r.get("windows"):
         md += ["| finding | parameter | default | holds on | margin down | margin up |", "|---|---|---|---|---|---|"]

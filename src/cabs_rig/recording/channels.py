@@ -21,7 +21,7 @@ from typing import Any
 from cabs_rig.can.codec import Decoded, MessageCodec
 from cabs_rig.recording import layout
 
-__all__ = ["SignalsChannel", "encode_json", "frame_message", "frame_schema", "infer_schema"]
+__all__ = ["SignalsChannel", "encode_json", "frame_message", "frame_schema", "infer_schema", "json_ready"]
 
 JsonSchema = dict[str, Any]
 
@@ -42,16 +42,18 @@ def _json_default(obj: object) -> object:
 _ENCODER = json.JSONEncoder(separators=(",", ":"), allow_nan=False, default=_json_default)
 
 
-def _finite(obj: Any) -> Any:
-    """``obj`` with every non-finite float replaced by ``None`` (JSON has no NaN)."""
+def json_ready(obj: Any) -> Any:
+    """``obj`` for strict JSON: every non-finite float ``None`` (JSON has no NaN), keys
+    strings, numpy values plain numbers and lists, bytes hex, sets sorted lists; raises
+    :class:`TypeError` for anything else JSON cannot carry."""
     if isinstance(obj, float):
         return obj if math.isfinite(obj) else None
     if isinstance(obj, Mapping):
-        return {str(k): _finite(v) for k, v in obj.items()}
+        return {str(k): json_ready(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
-        return [_finite(v) for v in obj]
+        return [json_ready(v) for v in obj]
     converted = _json_default(obj) if not isinstance(obj, (str, int, bool, type(None))) else obj
-    return converted if converted is obj else _finite(converted)
+    return converted if converted is obj else json_ready(converted)
 
 
 def encode_json(obj: Any) -> bytes:
@@ -62,7 +64,7 @@ def encode_json(obj: Any) -> bytes:
     try:
         return _ENCODER.encode(obj).encode()
     except ValueError:  # a non-finite float somewhere: rare, so only then walk the tree
-        return _ENCODER.encode(_finite(obj)).encode()
+        return _ENCODER.encode(json_ready(obj)).encode()
 
 
 def infer_schema(value: Any) -> JsonSchema | None:
