@@ -21,7 +21,7 @@ import time
 from pathlib import Path
 from typing import IO, Any
 
-from cabs_rig.dashboard.server import ANY_ADDRESS, BROADCAST_INTERVAL_S, CAMPAIGN_POLL_S, LOOPBACK_NAMES, parse_bind
+from cabs_rig.dashboard.server import ANY_ADDRESS, BROADCAST_INTERVAL_S, CAMPAIGN_POLL_S, is_loopback, parse_bind
 from cabs_rig.errors import UsageError
 
 __all__ = ["START_TIMEOUT_S", "Dashboard", "exposure_warning"]
@@ -30,20 +30,9 @@ START_TIMEOUT_S = 300.0  # an emulated VM imports aiohttp 30 times slower
 STOP_TIMEOUT_S = 10.0
 
 
-def _is_loopback(host: str) -> bool:
-    import ipaddress
-
-    if host.lower() in LOOPBACK_NAMES:
-        return True
-    try:
-        return ipaddress.ip_address(host).is_loopback
-    except ValueError:
-        return False
-
-
 def exposure_warning(host: str, port: int) -> str | None:
     """The warning for a server bound beyond this machine (``None`` on loopback)."""
-    if _is_loopback(host):
+    if is_loopback(host):
         return None
     who = ("anyone on every network this machine is on" if host in ANY_ADDRESS
            else f"anyone who can reach {host}")

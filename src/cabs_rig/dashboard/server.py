@@ -49,7 +49,7 @@ from aiohttp import WSMsgType, web
 
 from cabs_rig.dashboard.series import COLUMNS
 
-__all__ = ["BROADCAST_INTERVAL_S", "CLIENT_QUEUE", "FILES", "State", "host_allowed", "main", "make_app"]
+__all__ = ["BROADCAST_INTERVAL_S", "CLIENT_QUEUE", "FILES", "State", "host_allowed", "is_loopback", "main", "make_app"]
 
 BROADCAST_INTERVAL_S = 0.1  # 10 Hz to every browser
 CLIENT_QUEUE = 20  # updates (2 s) a browser may fall behind before it loses some
@@ -119,15 +119,18 @@ def host_allowed(value: str | None, bind_host: str, port: int) -> bool:
         return False
     bind = bind_host.strip("[]").lower()
     if name in LOOPBACK_NAMES:
-        return bind in LOOPBACK_NAMES or bind in ANY_ADDRESS or _is_loopback(bind)
+        return bind in ANY_ADDRESS or is_loopback(bind)
     if bind in ANY_ADDRESS:
         return _is_ip(name) or name in {socket.gethostname().lower(), socket.getfqdn().lower()}
     return name == bind
 
 
-def _is_loopback(name: str) -> bool:
+def is_loopback(name: str) -> bool:
+    """A loopback name (``localhost``) or address (127.0.0.0/8, ``::1``)."""
+    if name.strip("[]").lower() in LOOPBACK_NAMES:
+        return True
     try:
-        return ipaddress.ip_address(name).is_loopback
+        return ipaddress.ip_address(name.strip("[]")).is_loopback
     except ValueError:
         return False
 
