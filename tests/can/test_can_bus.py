@@ -58,6 +58,48 @@ def test_default_is_the_virtual_bus_and_frames_cross_it() -> None:
         assert rig.recv(timeout=0.01) is None  # virtual: own frames are not received by default
 
 
+@pytest.mark.parametrize("preserve", [True, False])
+def test_the_virtual_bus_delivers_what_python_cans_own_does(preserve: bool) -> None:
+    """cabs-rig's VirtualBus (a field-by-field copy where python-can deep-copies) hands each
+    receiver the same Message, every field, as python-can's own virtual bus."""
+    from can.interfaces.virtual import VirtualBus as PythonCans
+
+    from cabs_rig.can.bus import VirtualBus
+
+    sent = [can.Message(timestamp=12.5, arbitration_id=0x110, data=bytes(range(8)), channel="x"),
+            can.Message(timestamp=13.0, arbitration_id=0x1ABCDE, is_extended_id=True, data=b"\x01\x02", dlc=2),
+            can.Message(arbitration_id=0x7FF, is_remote_frame=True, dlc=4),
+            can.Message(arbitration_id=0x12, is_fd=True, bitrate_switch=True, error_state_indicator=True,
+                        data=bytes(range(64))),
+            can.Message(is_error_frame=True)]
+    got = {}
+    for name, cls in (("ours", VirtualBus), ("python-can", PythonCans)):
+        ch = f"same-{name}-{preserve}"
+        with cls(channel=ch, preserve_timestamps=preserve, receive_own_messages=True) as a, \
+                cls(channel=ch, preserve_timestamps=preserve) as b:
+            for msg in sent:
+                a.send(msg)
+            got[name] = [[bus.recv(timeout=0) for _ in sent] for bus in (a, b)]  # the sender's own, the other's
+            assert a.recv(timeout=0) is None and b.recv(timeout=0) is None
+    with open_bus(channel="made-by-open-bus") as made:
+        assert type(made) is VirtualBus
+    fields = [f for f in can.Message.__slots__ if f != "__weakref__"]
+    for (mine, theirs) in zip(got["ours"], got["python-can"], strict=True):
+        for m, t in zip(mine, theirs, strict=True):
+            assert m is not None and t is not None
+            for f in fields:
+                if f == "channel":
+                    assert (m.channel, t.channel) == ("same-ours-" + str(preserve), "same-python-can-" + str(preserve))
+                elif f == "timestamp" and not preserve:
+                    assert m.timestamp > 1e9 and t.timestamp > 1e9  # time.time() when sent
+                else:
+                    assert getattr(m, f) == getattr(t, f), f
+    assert [m.is_rx for m in got["ours"][0]] == [False] * len(sent)  # its own frames come back as sent (not rx)
+    assert [m.is_rx for m in got["ours"][1]] == [True] * len(sent)
+    for msg, m in zip(sent, got["ours"][1], strict=True):  # a copy: the sender's payload stays its own
+        assert m.data == msg.data and m.data is not msg.data
+
+
 def test_receive_filters_pass_only_our_ids() -> None:
     from cabs_rig.can.bus import resolve_bus
     from cabs_rig.can.node import Receiver

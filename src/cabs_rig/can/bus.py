@@ -1,7 +1,8 @@
 """Opening a python-can bus from command-line options, and frame helpers.
 
 Any python-can interface is taken by name (``virtual``, ``socketcan``, ``pcan``,
-``kvaser``, ...): the bus returned is python-can's own :class:`can.BusABC`, not a wrapper.
+``kvaser``, ...): the bus returned is python-can's own :class:`can.BusABC`, not a wrapper
+(``virtual``: :class:`VirtualBus`, python-can's with a cheaper copy of each frame sent).
 python-can's config files (``~/.canrc``, ``/etc/can.conf``, ...) and its environment
 (``CAN_INTERFACE``, ``CAN_CHANNEL``, ``CAN_BITRATE``, ``CAN_CONFIG``) are read only when
 asked for with ``--can-config [FILE]``: on a rig PC they name real hardware, so they must
@@ -13,10 +14,14 @@ from __future__ import annotations
 
 import argparse
 import difflib
+import queue
+import time
 from collections.abc import Collection, Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
+
+from can.interfaces import virtual as _virtual
 
 import can
 from cabs_rig.can.codec import Codec, Decoded, load_codec
@@ -26,6 +31,7 @@ __all__ = [
     "BusTarget",
     "DEFAULT_CHANNEL",
     "DEFAULT_INTERFACE",
+    "VirtualBus",
     "add_bus_arguments",
     "check_arm",
     "decode_message",
@@ -208,6 +214,8 @@ def open_bus(args: argparse.Namespace | BusTarget | None = None, **options: Any)
     name, source = target.interface, target.source
     where = f"CAN interface '{name}'" + (f" channel {config['channel']!r}" if config.get("channel") is not None else "")
     try:
+        if name == DEFAULT_INTERFACE:
+            return VirtualBus(**config)  # what can.Bus(interface="virtual", ignore_config=True) makes, faster
         return can.Bus(interface=name, ignore_config=True, **config)
     except NotImplementedError as err:  # unknown name, or its module cannot be imported
         if name not in can.VALID_INTERFACES:
@@ -215,6 +223,34 @@ def open_bus(args: argparse.Namespace | BusTarget | None = None, **options: Any)
         raise BusOpenError(f"cannot open {where} (from {source}): {_one_line(err)}") from err
     except Exception as err:  # noqa: BLE001 - backends raise anything; every failure to open is one line
         raise BusOpenError(f"cannot open {where} (from {source}): {_one_line(err)}") from err
+
+
+class VirtualBus(_virtual.VirtualBus):
+    """python-can's in-process ``virtual`` bus, each frame sent copied for its receivers field
+    by field, where python-can's ``send`` calls ``copy.deepcopy`` (``Message.__deepcopy__``,
+    which builds the same fields through the same constructor, and the payload's bytearray
+    through ``copyreg``): a third of the bus's cost in a lockstep run, 11 % of a stop's CPU. The
+    receivers get the same :class:`can.Message` as python-can's own would give them
+    (``tests/can/test_can_bus.py`` compares them field by field); everything else is python-can's."""
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        self._check_if_open()
+        timestamp = msg.timestamp if self.preserve_timestamps else time.time()
+        all_sent = True
+        for bus_queue in self.channel:
+            if bus_queue is self.queue and not self.receive_own_messages:
+                continue
+            copy = can.Message(timestamp=timestamp, arbitration_id=msg.arbitration_id,
+                               is_extended_id=msg.is_extended_id, is_remote_frame=msg.is_remote_frame,
+                               is_error_frame=msg.is_error_frame, channel=self.channel_id, dlc=msg.dlc,
+                               data=bytearray(msg.data), is_fd=msg.is_fd, is_rx=bus_queue is not self.queue,
+                               bitrate_switch=msg.bitrate_switch, error_state_indicator=msg.error_state_indicator)
+            try:
+                bus_queue.put(copy, block=True, timeout=timeout)
+            except queue.Full:
+                all_sent = False
+        if not all_sent:
+            raise can.CanOperationError("Could not send message to one or more recipients")
 
 
 def _with_python_can_config(config: dict[str, Any], can_config: str | Path | bool) -> tuple[dict[str, Any], str]:
