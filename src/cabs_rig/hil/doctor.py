@@ -105,7 +105,8 @@ def bare_loop(rate_hz: float, seconds: float, *, spin_us: float = 200.0, clock: 
 
     sched.after_cycle = done
     was = gc.isenabled()
-    gc.collect()
+    if not clock.simulated:  # a pause costs a simulated clock nothing (hil/runner.py)
+        gc.collect()
     gc.disable()
     try:
         sched.run()

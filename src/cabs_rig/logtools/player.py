@@ -278,7 +278,8 @@ def _play(plan: _Plan, bus: can.BusABC, clock: Any, spin_ns: int) -> _Tally:
     err_sum = err_max = sent = send_errors = passed_raw = 0  # locals in the loop: no attribute per frame
     first_error = ""
     gc_was_on = gc.isenabled()
-    gc.collect()
+    if not getattr(clock, "simulated", False):  # a pause costs a simulated clock nothing (hil/runner.py)
+        gc.collect()
     gc.disable()
     try:
         start = now() + 2_000_000  # first frame 2 ms out: everything above is done
