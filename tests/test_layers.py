@@ -37,7 +37,7 @@ ALLOWED: dict[str, set[str]] = {
     # generates the firmware's codec from the DBC and builds its host library (firmware/)
     "firmware": {"can", "contract", "errors"},
     "commands": {"*"},
-    "cli": {"commands", "contract", "errors", "__init__"},
+    "cli": {"commands", "contract", "errors", "__init__", "can.mf4"},
     "__main__": {"cli"},
     "__init__": {"api"},
     # the public Python API: reading (recording, logtools, campaign folders) and simulating (sim)

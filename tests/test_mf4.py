@@ -87,3 +87,36 @@ def test_mf4_without_asammdf_is_one_line(recording, tmp_path, monkeypatch, capsy
     monkeypatch.setitem(sys.modules, "asammdf", None)
     assert main(["export", str(recording), "--signals", str(tmp_path / "s.mf4")]) == 2
     assert capsys.readouterr().err.strip() == "error: MF4 needs asammdf: pip install 'cabs-rig[mf4]'"
+
+
+def test_the_command_line_imports_asammdf_only_to_write_mf4(tmp_path):
+    """``import can`` imports asammdf and pandas when asammdf is installed (half a second): the
+    command line defers it (cabs_rig.can.mf4) until export writes MF4, which then works; a
+    library user's ``import can`` is python-can's own."""
+    import json
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    rec = Path(__file__).resolve().parent / "data" / "recording-0.1.0-lockstep.mcap"
+    code = ("import contextlib, io, json, sys\n"
+            "from cabs_rig import cli\n"
+            "out = io.StringIO()\n"
+            "with contextlib.redirect_stdout(out):\n"
+            f"    a = cli.main(['export', {str(rec)!r}, '-o', {str(tmp_path / 'f.asc')!r}])\n"
+            "    from cabs_rig.can.bus import open_bus\n"  # python-can's buses, as run opens them
+            "    with open_bus(channel='mf4-later'):\n"
+            "        before = [m for m in ('can', 'asammdf', 'pandas') if m in sys.modules]\n"
+            f"    b = cli.main(['export', {str(rec)!r}, '--format', 'mf4', '-o', {str(tmp_path / 'f.mf4')!r}])\n"
+            "from can.io.mf4 import MF4Reader\n"
+            f"with MF4Reader({str(tmp_path / 'f.mf4')!r}) as r:\n"
+            "    n = sum(1 for _ in r)\n"
+            "print(json.dumps([a, b, before, 'asammdf' in sys.modules, n]))\n")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr[-3000:]
+    a, b, before, after, n = json.loads(r.stdout.strip().splitlines()[-1])
+    assert (a, b) == (0, 0) and before == ["can"] and after
+    assert n == len(list(frames(open_log(rec)))) > 1000
+    lib = "import sys, cabs_rig, cabs_rig.api, can; print('asammdf' in sys.modules)"
+    lib = subprocess.run([sys.executable, "-c", lib], capture_output=True, text=True, timeout=120, check=True)
+    assert lib.stdout.split() == ["True"]

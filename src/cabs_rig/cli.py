@@ -22,6 +22,7 @@ from cabs_rig.errors import EnvironmentFault, Interrupted, RigError, catch_signa
 catch_signals()  # before the imports below (200 ms; seconds on a loaded machine): a SIGTERM now is one line too
 try:
     from cabs_rig import __version__
+    from cabs_rig.can.mf4 import defer_asammdf
     from cabs_rig.commands import COMMANDS
     from cabs_rig.commands._common import Parser, split_sets
     from cabs_rig.contract import Reason
@@ -50,6 +51,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 def _main(argv: Sequence[str] | None) -> int:
+    defer_asammdf()  # python-can without asammdf until export writes MF4 (half a second of every start)
     parser = build_parser()
     argv = split_sets(list(sys.argv[1:] if argv is None else argv))
     debug = "--debug" in argv

@@ -264,7 +264,9 @@ def _export_frames_mf4(log: LogFile, out: str | Path) -> dict[str, Any]:
     import tempfile
 
     _need_asammdf()
-    from can.io.mf4 import MF4Writer
+    from cabs_rig.can.mf4 import mf4_module
+
+    MF4Writer = mf4_module().MF4Writer  # python-can's, with asammdf (the command line defers it)
 
     start_s, start_dt = _start(log)
     dbc = log.recording.attachment(layout.ATTACHMENT_DBC)
