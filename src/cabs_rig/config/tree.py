@@ -4,6 +4,7 @@ the dotted-key helpers over a tree (:func:`flatten`, :func:`set_key`)."""
 
 from __future__ import annotations
 
+import copy
 import functools
 import hashlib
 import json
@@ -43,10 +44,16 @@ def default_text() -> str:
     return default_config_path().read_text()
 
 
-def default_tree() -> dict[str, Any]:
-    """A fresh copy of the packaged default config's tree."""
+@functools.lru_cache(maxsize=1)
+def _default_tree() -> dict[str, Any]:
     tree: dict[str, Any] = parse_yaml(default_text())
     return tree
+
+
+def default_tree() -> dict[str, Any]:
+    """A fresh copy of the packaged default config's tree (parsed once: PyYAML takes 0.12 s
+    over it, a copy 1 ms; every ``config.load`` starts from it)."""
+    return copy.deepcopy(_default_tree())
 
 
 def set_key(tree: dict[str, Any], key: str, value: Any) -> None:
