@@ -323,11 +323,12 @@ class SessionLoop:
         clock = self.sched.clock
         wall0, cpu0 = time.monotonic(), time.process_time()
         # No collector pauses inside the loop: what exists now is frozen out of its reach,
-        # and the loop's own garbage is acyclic (freed by reference counting). On the wall
-        # clock the garbage is collected first (not frozen with the rest); on a simulated one
-        # a pause costs nothing, and a full collection of a big process (a test session:
-        # about 0.25 s) would be most of a short stop's CPU.
-        if not clock.simulated:
+        # and the loop's own garbage is acyclic (freed by reference counting). Against wall-clock
+        # deadlines (realtime, paced) the garbage is collected first (not frozen with the
+        # rest); without deadlines (a simulated clock, or --pace fast) a pause costs nothing,
+        # and a full collection of a big process (a test session: about 0.25 s) would be most
+        # of a short stop's CPU.
+        if not clock.simulated and self.pace is not Pace.FAST:
             gc.collect()
         gc.freeze()
         gc.disable()
