@@ -37,3 +37,43 @@ def test_plain_and_compiled_host_functions_agree_to_the_bit():
     _jit.compile_model()
     compiled = _host_run(lambda name, *a: (getattr(fns[name], "dispatcher", None) or fns[name])(*a))
     assert np.array_equal(np.array(plain), np.array(compiled), equal_nan=True)
+
+
+def test_a_second_copy_of_the_same_sources_loads_the_first_ones_cache(tmp_path):
+    """The model's cache does not depend on where the package is (a new clone, a new virtual
+    environment, a reinstall): a second copy of the same sources loads what the first one
+    compiled; an edited source compiles afresh."""
+    import json
+    import os
+    import shutil
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    pkg = Path(_jit.__file__).resolve().parent.parent
+    code = ("import json, sys\n"
+            "from cabs_rig.model import _jit, lining\n"
+            "mu = lining.kinetic_mu(150.0, 0.45, 0.2)\n"
+            "d = lining.kinetic_mu  # the dispatcher, once compiled\n"
+            "print(json.dumps([mu, sum(d.stats.cache_hits.values()), sum(d.stats.cache_misses.values()),\n"
+            "                  str(d._cache._cache_path)]))\n")
+
+    def run(copy: str) -> list:
+        root = tmp_path / copy
+        if not root.exists():
+            shutil.copytree(pkg, root / "cabs_rig", ignore=shutil.ignore_patterns("__pycache__", "data"))
+            os.symlink(pkg / "data", root / "cabs_rig" / "data")
+        env = {**os.environ, "PYTHONPATH": str(root), "NUMBA_CACHE_DIR": str(tmp_path / "cache")}
+        env.pop("NUMBA_CACHE_LOCATOR_CLASSES", None)
+        r = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=300)
+        assert r.returncode == 0, r.stderr[-3000:]
+        return json.loads(r.stdout.strip().splitlines()[-1])
+
+    first, second, again = run("a"), run("b"), run("a")
+    assert (first[1], first[2]) == (0, 1)  # compiled
+    assert (second[1], second[2]) == (1, 0) and second[0] == first[0]  # another folder: loaded
+    assert (again[1], again[2]) == (1, 0)
+    assert first[3] == second[3] == str(tmp_path / "cache" / "model")
+    edited = tmp_path / "b" / "cabs_rig" / "model" / "lining.py"
+    edited.write_text(edited.read_text() + "\n# an edit\n")
+    assert run("b")[1:3] == [0, 1]  # the sources' hash changed: compiled afresh

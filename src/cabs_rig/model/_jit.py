@@ -59,7 +59,7 @@ def cache_dir() -> Path:
     if given:
         return Path(given)
     base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
-    return base / "cabs-rig" / f"numba-{_source_hash()}"
+    return base / "cabs-rig" / f"numba-{SOURCE_HASH}"
 
 
 def writable(folder: Path) -> tuple[bool, str]:
@@ -77,6 +77,7 @@ def writable(folder: Path) -> tuple[bool, str]:
     return True, ""
 
 
+SOURCE_HASH = _source_hash()
 CACHE_DIR = cache_dir()
 CACHE_WRITABLE, CACHE_PROBLEM = writable(CACHE_DIR)
 
@@ -140,6 +141,7 @@ def compile_model() -> None:
 
     if CACHE_WRITABLE:
         setattr(_config, "CACHE_DIR", str(CACHE_DIR))  # noqa: B010 - numba.config has no attribute stubs
+        _use_model_locator(_config)
     else:
         print(f"warning: numba cache folder {CACHE_DIR} is not writable ({CACHE_PROBLEM}): compiling the model "
               f"without a cache (each start takes a few seconds longer; set NUMBA_CACHE_DIR to a writable folder)",
@@ -160,6 +162,53 @@ def compile_model() -> None:
             elif value is placeholder:
                 setattr(mod, key, numba.prange)
     _COMPILED = True
+
+
+def _use_model_locator(numba_config: Any) -> None:
+    """The model's functions cached in ``CACHE_DIR/model``, whatever folder the package was
+    installed in, with the hash of every compiled source as their stamp (numba's own locator
+    names the cache after the source's absolute folder: every new clone, virtual environment
+    or reinstall of the same code compiled the model afresh: ``sim``, ``sweep`` and ``run`` from
+    an empty cache took 6.8, 2.6 and 3.7 s of CPU here, against 1.0, 1.0 and 2.0 s). numba 0.68's
+    ``CACHE_LOCATOR_CLASSES`` names the locators, tried in order: ours (the model's files
+    only), then numba's own, as numba orders them, for every other function. With a numba
+    without that setting, or a ``NUMBA_CACHE_LOCATOR_CLASSES`` of the user's, nothing changes."""
+    from numba.core import caching
+
+    impl = getattr(caching, "CacheImpl", None)
+    if impl is None or not hasattr(numba_config, "CACHE_LOCATOR_CLASSES") or numba_config.CACHE_LOCATOR_CLASSES:
+        return  # an older numba, or the user's own NUMBA_CACHE_LOCATOR_CLASSES: theirs
+
+    class ModelLocator(caching._CacheLocator):
+        def __init__(self, py_func: Any, py_file: str) -> None:
+            self._lineno = py_func.__code__.co_firstlineno
+            self._cache_path = str(CACHE_DIR / "model")
+
+        def get_cache_path(self) -> str:
+            return self._cache_path
+
+        def get_source_stamp(self) -> str:
+            return SOURCE_HASH  # the folder is named after it too; a stamp as strict, without a path
+
+        def get_disambiguator(self) -> str:
+            return str(self._lineno)
+
+        @classmethod
+        def from_function(cls, py_func: Any, py_file: str) -> ModelLocator | None:
+            path = Path(py_file).resolve()
+            if path.parent != _MODEL or path not in compiled_sources():
+                return None
+            self = cls(py_func, py_file)
+            try:
+                self.ensure_cache_path()  # type: ignore[no-untyped-call]
+            except OSError:
+                return None
+            return self
+
+    globals()["ModelLocator"] = ModelLocator  # numba imports it by name
+    theirs = [c.__name__ for c in impl._locator_classes]
+    setattr(numba_config, "CACHE_LOCATOR_CLASSES",  # noqa: B010 - as CACHE_DIR above
+            ",".join([f"{__name__}.ModelLocator", *theirs]))
 
 
 def _make(fn: Callable[..., Any], parallel: bool, host: bool) -> Any:
