@@ -47,7 +47,7 @@ class Distribution:
         """The values at the uniform numbers ``u`` (inverse CDF)."""
         a = self.args
         if self.kind == "uniform":
-            return a[0] + u * (a[1] - a[0])
+            return np.asarray(a[0] + u * (a[1] - a[0]))
         if self.kind == "normal":
             return np.asarray(a[0] + a[1] * ndtri(u))
         if self.kind == "lognormal":
@@ -57,7 +57,7 @@ class Distribution:
             f = (mode - lo) / (hi - lo)
             left = lo + np.sqrt(u * (hi - lo) * (mode - lo))
             right = hi - np.sqrt((1.0 - u) * (hi - lo) * (hi - mode))
-            return np.where(u < f, left, right)
+            return np.asarray(np.where(u < f, left, right))
         idx = np.minimum((u * len(self.values)).astype(int), len(self.values) - 1)
         return [self.values[i] for i in idx]
 
