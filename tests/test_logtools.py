@@ -5,10 +5,12 @@ from __future__ import annotations
 
 import argparse
 import csv
+import gc
 import itertools
 import json
 import os
 import shutil
+import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -478,10 +480,17 @@ def test_restamping_agrees_with_the_codec() -> None:
 
 
 @pytest.mark.realtime
-def test_playback_timing_with_rate(recorded: tuple[Path, dict[str, Any]]) -> None:
+def test_playback_timing_with_rate(recorded: tuple[Path, dict[str, Any]], monkeypatch: pytest.MonkeyPatch) -> None:
     path, _ = recorded
     ref = recorded_frames(path, (layout.TOPIC_CAN_TX,))
     rate = 3.0
+    collect = gc.collect
+
+    def slow_collect(*args: Any) -> int:  # a large heap's sweep (0.25 s in CI's realtime session)
+        time.sleep(0.3)
+        return collect(*args)
+
+    monkeypatch.setattr(gc, "collect", slow_collect)  # wall_s is the playback's, not the sweep before it
     rep, got = play(path, "--rate", str(rate))
     expect = np.array([r["timestamp_ns"] for r in ref], dtype=float) / 1e9
     expect = (expect - expect[0]) / rate

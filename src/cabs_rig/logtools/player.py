@@ -264,7 +264,7 @@ class _Tally:
 
 
 def _play(plan: _Plan, bus: can.BusABC, clock: Any, spin_ns: int) -> _Tally:
-    """Send every pass on its absolute deadlines (the collector off meanwhile)."""
+    """Send every pass on its absolute deadlines (the collector off meanwhile; the caller sweeps first)."""
     tally = _Tally()
     hist = tally.hist
     restamp, frames, length, pause = plan.restamp, plan.frames, plan.length, plan.pause
@@ -278,9 +278,7 @@ def _play(plan: _Plan, bus: can.BusABC, clock: Any, spin_ns: int) -> _Tally:
     err_sum = err_max = sent = send_errors = passed_raw = 0  # locals in the loop: no attribute per frame
     first_error = ""
     gc_was_on = gc.isenabled()
-    if not getattr(clock, "simulated", False):  # a pause costs a simulated clock nothing (hil/runner.py)
-        gc.collect()
-    gc.disable()
+    gc.disable()  # the full sweep is done before (playback): here, only no pause
     try:
         start = now() + 2_000_000  # first frame 2 ms out: everything above is done
         for k in range(plan.opt["loops"]):
@@ -337,6 +335,8 @@ def playback(path: str, args: Any, *, clock: Any = None, spin_us: float = DEFAUL
     own = bus is None
     if bus is None:
         bus = open_bus(target)
+    if not getattr(clock, "simulated", False):  # a pause costs a simulated clock nothing (hil/runner.py)
+        gc.collect()  # before wall_s starts: housekeeping, not playback (0.25 s on a 278k-object heap)
     wall0 = time.monotonic()
     try:
         tally = _play(plan, bus, clock, int(spin_us * 1000))
