@@ -45,9 +45,44 @@ def test_sigterm_during_start_up_is_one_line_143_and_leaves_nothing(tmp_path):
         time.sleep(0.001)
     proc.send_signal(signal.SIGTERM)
     stdout, stderr = proc.communicate(timeout=60)
-    assert proc.returncode == Reason.SIGTERM == 143
+    assert proc.returncode == Reason.SIGTERM == 143, stderr
     assert stderr.strip().splitlines() == ["error: interrupted by SIGTERM"] and stdout == ""
     assert not out.parent.exists() and sorted(os.listdir(tmp_path)) == []
+
+
+#: A SIGTERM that lands while an import creates a class whose attribute has ``__set_name__``
+#: (every ``Enum``): Python 3.11 wraps it in a RuntimeError. Made to happen on purpose, at the
+#: import of ``cabs_rig.commands`` (the command line's own guard) or of a command's lazy import.
+WRAPPED = """
+import runpy, signal, sys
+from cabs_rig.errors import Interrupted
+
+TARGET = sys.argv[1]
+
+class Cut:
+    def __set_name__(self, owner, name):
+        raise Interrupted(signal.SIGTERM)
+
+class Finder:
+    def find_spec(self, name, path=None, target=None):
+        if name == TARGET:
+            class Member:
+                attr = Cut()  # 3.11: RuntimeError("Error calling __set_name__ ...") from Interrupted
+        return None
+
+sys.meta_path.insert(0, Finder())
+sys.argv = ["cabs-rig", *sys.argv[2:]]
+runpy.run_module("cabs_rig.cli", run_name="__main__")
+"""
+
+
+@pytest.mark.parametrize("module", ["cabs_rig.commands", "cabs_rig.sim"])
+def test_a_signal_wrapped_by_the_import_it_cut_is_still_one_line_143(tmp_path, module):
+    """Seen once in the suite: exit 1 and a traceback for a SIGTERM in the first half second."""
+    r = subprocess.run([sys.executable, "-c", WRAPPED, module, "sim", "--json"], cwd=tmp_path,
+                       capture_output=True, text=True, timeout=120)
+    assert (r.returncode, r.stderr.strip().splitlines(), r.stdout) == (143, ["error: interrupted by SIGTERM"], ""), \
+        r.stderr
 
 
 def test_sigterm_between_the_bus_opening_and_the_loop_goes_safe_and_prints_the_summary(tmp_path, monkeypatch,

@@ -26,7 +26,10 @@ try:
     from cabs_rig.commands import COMMANDS
     from cabs_rig.commands._common import Parser, split_sets
     from cabs_rig.contract import Reason
-except Interrupted as _err:
+except BaseException as _exc:  # a signal, or one wrapped by the code it cut (Interrupted.within)
+    _err = Interrupted.within(_exc)
+    if _err is None:
+        raise
     print(f"error: {_err}", file=sys.stderr)
     raise SystemExit(_err.exit_code) from None
 
@@ -85,6 +88,10 @@ def _main(argv: Sequence[str] | None) -> int:
         print(f"error: {EnvironmentFault.of(err, doing='cannot use')}", file=sys.stderr)
         return int(Reason.ENVIRONMENT)
     except Exception as err:  # noqa: BLE001 - the CLI owns the exit code of every failure
+        cut = Interrupted.within(err)  # a signal that the code it cut wrapped (a lazy import's Enum)
+        if cut is not None:
+            print(f"error: {cut}", file=sys.stderr)
+            return cut.exit_code
         return _internal(err, debug)
 
 

@@ -117,6 +117,22 @@ class Interrupted(KeyboardInterrupt):
         self.exit_code = int(Reason.SIGINT if signum == signal.SIGINT else Reason.SIGTERM)
         super().__init__(f"interrupted by {signal.Signals(signum).name}")
 
+    @staticmethod
+    def within(err: BaseException) -> Interrupted | None:
+        """The :class:`Interrupted` that ``err`` is, or that caused it (``__cause__`` and
+        ``__context__``, followed back): a signal can arrive inside code that wraps whatever it
+        raises. Python 3.11 turns an exception inside ``__set_name__``, so during the creation of
+        any ``Enum`` class (an import), into ``RuntimeError("Error calling __set_name__ ...")``;
+        measured: a SIGTERM in the command line's first half second gave exit 1 and a traceback."""
+        seen: set[int] = set()
+        cur: BaseException | None = err
+        while cur is not None and id(cur) not in seen:
+            if isinstance(cur, Interrupted):
+                return cur
+            seen.add(id(cur))
+            cur = cur.__cause__ or cur.__context__
+        return None
+
 
 class _Gate:
     """The command line's own SIGINT/SIGTERM handler (see :func:`catch_signals`)."""

@@ -471,6 +471,7 @@ def _run_locked(plan: Plan, folder: Path, opts: CampaignOptions) -> tuple[Campai
 def _crashed(camp: Campaign, plan: Plan, session: dict[str, Any], err: BaseException,
              say: Callable[[str], None]) -> None:
     """Record a session that an exception ended; a failure to save then never hides ``err``."""
+    err = Interrupted.within(err) or err  # a signal wrapped by the code it cut is still a signal
     code = err.exit_code if isinstance(err, (RigError, Interrupted)) else int(Reason.INTERNAL)
     kind = "refused" if isinstance(err, UsageError) else "interrupted" if isinstance(err, Interrupted) else "crash"
     text = str(err) if isinstance(err, (RigError, Interrupted)) else f"{type(err).__name__}: {err}"
