@@ -10,8 +10,10 @@ time alone cannot tell a slower suite from a slower host, so this prints, for on
 2. the suite (``python -m pytest -n auto`` unless other arguments are given): pytest's
    own figure, the wall time, and the CPU it took from ``/proc/stat`` (user, system, idle:
    idle is a core waiting, for a child, a browser or the last worker);
-3. the yardstick after, and the suite's time in yardsticks (wall / mean yardstick): the
-   figure to compare between runs when the machine's speed moved.
+3. the yardstick after. Compare suite times only between runs whose yardsticks agree: the
+   suite does not scale in proportion to it (measured: 122.4 s at 0.115/0.120 s, 161.4 s at
+   0.232/0.127 s; its idle waits do not slow down with the host, and the host can change speed
+   during the run), so no "suite / yardstick" figure is printed.
 
     python tools/bench_suite.py                  # the README's test command
     python tools/bench_suite.py -- -n auto -x     # other pytest arguments
@@ -46,7 +48,8 @@ def yardstick(cores: int = 2) -> float:
 
 
 def cpu_jiffies() -> list[int]:
-    """The first line of ``/proc/stat``: user, nice, system, idle, iowait, irq, softirq, steal (1/100 s)."""
+    """The first line of ``/proc/stat``: user, nice, system, idle, iowait, irq, softirq, steal
+    (in clock ticks: ``SC_CLK_TCK`` a second)."""
     return [int(x) for x in Path("/proc/stat").read_text().splitlines()[0].split()[1:9]]
 
 
@@ -64,14 +67,14 @@ def main(argv: list[str]) -> int:
     j0, w0 = cpu_jiffies(), time.perf_counter()
     r = subprocess.run([sys.executable, "-m", "pytest", "-q", *args], cwd=ROOT, capture_output=True, text=True)
     wall = time.perf_counter() - w0
-    d = [(b - a) / 100 for a, b in zip(j0, cpu_jiffies(), strict=True)]
+    tick = os.sysconf("SC_CLK_TCK")
+    d = [(b - a) / tick for a, b in zip(j0, cpu_jiffies(), strict=True)]
     y1 = yardstick()
     tail = [line for line in r.stdout.splitlines() if re.search(r"\d+ (passed|failed)", line)]
     print(f"suite: {tail[-1].strip('= ') if tail else 'no summary line'} (pytest exit {r.returncode})")
     print(f"  wall {wall:.1f} s; CPU user {d[0] + d[1]:.1f} s, system {d[2]:.1f} s, idle {d[3] + d[4]:.1f} s, "
           f"steal {d[7]:.1f} s (both cores)")
     print(f"yardstick after: {y1:.3f} s")
-    print(f"suite / yardstick: {wall / ((y0 + y1) / 2):.0f} (the suite's wall time in yardsticks)")
     if r.returncode:
         print(r.stdout[-3000:], r.stderr[-2000:], sep="\n")
     return r.returncode
