@@ -105,3 +105,18 @@ def test_evaluate_reports_every_finding_holding(studies, base):
     found = evaluate(studies, base.get("test.rise_time_s"))
     assert len(found) == 11
     assert [f.key for f in found if not f.holds] == []
+
+
+def test_the_studies_configs_are_the_ones_set_would_make(base):
+    """run_studies makes its 25 configs with config.variants (fast); each is the config that
+    ``--set`` makes from the same keys, tree, origins and hash alike (its old way)."""
+    from cabs_rig.config import apply_sets, variants
+    from cabs_rig.sim.findings import study_rows
+
+    rows = [row for _, _, row in study_rows()]
+    assert len(rows) == 25
+    for row, fast in zip(rows, variants(base, rows, source="--set"), strict=True):
+        sets = [f"{k}={'null' if v is None else v}" for k, v in row.items()]
+        slow = apply_sets(base, sets)
+        assert (fast.data, fast.origins, fast.source) == (slow.data, slow.origins, slow.source), sets
+        assert (fast.hash(), fast.rig_hash()) == (slow.hash(), slow.rig_hash())

@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from cabs_rig.config import Config, apply_sets
+from cabs_rig.config import Config, variants
 from cabs_rig.contract import READ_SPEED_M_S
 from cabs_rig.sim import StopResult, simulate
 
@@ -41,10 +41,6 @@ class Finding:
     measured: str
     holds: bool
     numbers: dict[str, Any] = field(default_factory=dict)
-
-
-def run(base: Config, sets: list[str]) -> StopResult:
-    return simulate(apply_sets(base, sets))
 
 
 def _read_mask(h: dict[str, np.ndarray]) -> np.ndarray:
@@ -149,18 +145,35 @@ class Studies:
     systems: dict[tuple[str, str], StopResult]
 
 
+#: The keys that make the road a preset's own (its friction curve, not one given by hand).
+_PRESET = {"road.peak_slip": None, "road.peak_mu": None, "road.locked_mu": None}
+
+
+def study_rows() -> list[tuple[str, Any, dict[str, Any]]]:
+    """The studies' stops as ``(group, value, {dotted key: value})``: wet P1, K, P2 and R_d2
+    with the C-ABS, and every system on dry and wet."""
+    wet = {"road.surface": "wet", **_PRESET, "system": "cabs"}
+    return [
+        *(("p1", v, {**wet, "brakes.p1_ratio": v}) for v in P1_VALUES),
+        *(("k", v, {**wet, "cbd.gear_ratio": v}) for v in K_VALUES),
+        *(("p2", v, {**wet, "brakes.p2_ratio": v}) for v in P2_VALUES),
+        *(("rd2", v, {**wet, "brakes.rd2_m": v}) for v in RD2_VALUES),
+        *(("systems", (sy, su), {"system": sy, "road.surface": su, **_PRESET}) for sy in SYSTEMS for su in SURFACES),
+    ]
+
+
 def run_studies(base: Config) -> Studies:
-    """Run the paper's studies: wet P1 and K, P2 and R_d2, every system on dry and wet."""
-    wet = ["road.surface=wet", "road.peak_slip=null", "road.peak_mu=null", "road.locked_mu=null", "system=cabs"]
-    return Studies(
-        p1={v: run(base, wet + [f"brakes.p1_ratio={v}"]) for v in P1_VALUES},
-        k={v: run(base, wet + [f"cbd.gear_ratio={v}"]) for v in K_VALUES},
-        p2={v: run(base, wet + [f"brakes.p2_ratio={v}"]) for v in P2_VALUES},
-        rd2={v: run(base, wet + [f"brakes.rd2_m={v}"]) for v in RD2_VALUES},
-        systems={(sy, su): run(base, [f"system={sy}", f"road.surface={su}", "road.peak_slip=null",
-                                      "road.peak_mu=null", "road.locked_mu=null"])
-                 for sy in SYSTEMS for su in SURFACES},
-    )
+    """Run the paper's studies (:func:`study_rows`) on ``base``.
+
+    The 25 configs are made at once with :func:`~cabs_rig.config.variants` (each value checked
+    once; the same configs as ``--set`` makes, ``tests/test_findings.py`` compares them), not
+    from a ``--set`` list each: read as YAML, copied whole and checked whole, that cost as much
+    as the stop itself (3 ms a config here), and ``robustness`` runs the studies 40 times."""
+    plan = study_rows()
+    groups: dict[str, dict[Any, StopResult]] = {"p1": {}, "k": {}, "p2": {}, "rd2": {}, "systems": {}}
+    for (group, value, _), cfg in zip(plan, variants(base, [row for _, _, row in plan], source="--set"), strict=True):
+        groups[group][value] = simulate(cfg)
+    return Studies(**groups)
 
 
 def _spread(values: list[float]) -> float:
