@@ -77,3 +77,19 @@ def test_a_second_copy_of_the_same_sources_loads_the_first_ones_cache(tmp_path):
     edited = tmp_path / "b" / "cabs_rig" / "model" / "lining.py"
     edited.write_text(edited.read_text() + "\n# an edit\n")
     assert run("b")[1:3] == [0, 1]  # the sources' hash changed: compiled afresh
+
+
+def test_a_private_attribute_probe_neither_compiles_nor_imports_numba():
+    """pytest's collection probes each object a test module imports (``_mock_name``); a model
+    function answered by compiling the whole model (numba imported at every collection)."""
+    import subprocess
+    import sys
+
+    code = ("import sys\n"
+            "from cabs_rig.model import _jit, lining\n"
+            "assert getattr(lining.kinetic_mu, '_mock_name', None) is None\n"
+            "assert not hasattr(lining.kinetic_mu, '_cache')\n"
+            "print('numba' in sys.modules, _jit._COMPILED, lining.kinetic_mu.dispatcher)\n")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert r.stdout.split() == ["False", "False", "None"]

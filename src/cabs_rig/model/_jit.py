@@ -122,8 +122,11 @@ class Jitted:
         return self.dispatcher(*args)
 
     def __getattr__(self, name: str) -> Any:
-        """numba's own attributes (``signatures``, ``inspect_types``, ...), compiling first."""
-        if name.startswith("__"):
+        """numba's own public attributes (``signatures``, ``inspect_types``, ...), compiling
+        first. A private name is not looked up in numba (``dispatcher`` has them): a probe
+        such as pytest's ``_mock_name``, made of every object a test module imports, compiled
+        the whole model and imported numba (0.8 s) while collecting."""
+        if name.startswith("_"):
             raise AttributeError(name)
         compile_model()
         return getattr(self.__dict__["dispatcher"], name)
