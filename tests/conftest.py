@@ -10,10 +10,14 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from can.interfaces import virtual
-from hypothesis import settings
 
-from cabs_rig import config
+from cabs_rig.can.mf4 import defer_asammdf
+
+defer_asammdf()  # as the command line does: python-can without asammdf until a test writes MF4 (0.6 s a worker)
+from can.interfaces import virtual  # noqa: E402 - after defer_asammdf
+from hypothesis import settings  # noqa: E402
+
+from cabs_rig import config  # noqa: E402
 
 # This machine is shared and noisy: no per-example deadline (timing lives in tools/).
 settings.register_profile("cabs-rig", deadline=None)

@@ -5,6 +5,8 @@ DBC; the file starts at the recording's start."""
 
 from __future__ import annotations
 
+import importlib
+import importlib.util
 import math
 
 import numpy as np
@@ -16,7 +18,7 @@ from cabs_rig.logtools.export import frames
 from cabs_rig.logtools.source import open_log
 from cabs_rig.recording import layout
 
-asammdf = pytest.importorskip("asammdf")
+pytestmark = pytest.mark.skipif(importlib.util.find_spec("asammdf") is None, reason="needs asammdf (the mf4 extra)")
 CODEC = load_codec()
 
 
@@ -25,8 +27,16 @@ def recording(stop_20kmh):
     return stop_20kmh  # the session's 20 km/h lockstep stop (tests/conftest.py)
 
 
+def _asammdf():
+    """asammdf, imported by the test that reads with it (tests/conftest.py defers it, as the
+    command line does: half a second of every worker's start)."""
+    return importlib.import_module("asammdf")
+
+
 def test_raw_frames_round_trip_through_mf4(recording, tmp_path, capsys):
-    from can.io.mf4 import MF4Reader
+    from cabs_rig.can.mf4 import mf4_module
+
+    MF4Reader = mf4_module().MF4Reader  # noqa: N806 - python-can's class
 
     out = tmp_path / "logs" / "run.mf4"
     assert main(["export", str(recording), "--format", "mf4", "-o", str(out)]) == 0
@@ -43,7 +53,7 @@ def test_raw_frames_round_trip_through_mf4(recording, tmp_path, capsys):
         assert abs(a.timestamp - b.timestamp) <= 1e-6
     # every message of the DBC is there
     assert {m.arbitration_id for m in got} == set(CODEC.by_id)
-    mdf = asammdf.MDF(str(out))
+    mdf = _asammdf().MDF(str(out))
     try:
         # the file starts at the recording's start, and holds the DBC
         assert mdf.header.start_time.timestamp() == pytest.approx(log.start_ns / 1e9, abs=1e-6)
@@ -58,7 +68,7 @@ def test_decoded_signals_round_trip_through_mf4(recording, tmp_path):
     assert main(["export", str(recording), "--signals", str(out)]) == 0
     log = open_log(recording)
     t0 = log.start_ns
-    mdf = asammdf.MDF(str(out))
+    mdf = _asammdf().MDF(str(out))
     try:
         assert mdf.header.start_time.timestamp() == pytest.approx(t0 / 1e9, abs=1e-6)
         groups = {g.channel_group.acq_name: i for i, g in enumerate(mdf.groups)}
