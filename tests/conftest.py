@@ -139,8 +139,22 @@ def dask_engine() -> Iterator[Any]:
     SharedDask.close()
 
 
+#: The files that hold the longest tests (5-22 s each, measured with ``--durations``), run
+#: first: on two workers a long test taken last leaves the other worker idle as long.
+LONG_FIRST = ("test_readonly.py", "test_newcomer.py", "test_dashboard.py", "test_studies.py",
+              "test_dashboard_browser.py", "model/test_jit.py", "test_report.py", "test_lost.py", "test_campaign.py")
+
+
 @pytest.hookimpl(trylast=True)  # after -k and -m have deselected
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """:data:`LONG_FIRST`'s files first, in that order (every file's tests together and in
+    order: its module fixtures are made once), the other files as collected; then the shared
+    Dask cluster's last user is known."""
+    def rank(item: pytest.Item) -> int:
+        path = item.path.as_posix()
+        return next((i for i, name in enumerate(LONG_FIRST) if path.endswith("/tests/" + name)), len(LONG_FIRST))
+
+    items.sort(key=rank)  # stable
     users = [it.nodeid for it in items if "dask_engine" in getattr(it, "fixturenames", ())]
     SharedDask.last_user = users[-1] if users else None
 
