@@ -2,7 +2,11 @@
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
+import json
 import os
+import shutil
 import threading
 import time
 from collections.abc import Iterator
@@ -25,6 +29,27 @@ settings.load_profile("cabs-rig")
 
 ROOT = Path(__file__).resolve().parent.parent
 DATA = Path(__file__).resolve().parent / "data"
+
+
+@contextlib.contextmanager
+def made_once(tmp_path_factory: pytest.TempPathFactory, name: str) -> Iterator[tuple[Path, bool]]:
+    """``(folder, make)``: a folder the session's workers share (``pytest -n``: each worker is
+    a process with its own session fixtures), made by the first that asks, under a lock:
+    ``make`` is true for it (it fills the folder inside the ``with``), false for the others,
+    who wait for it and then only read. One that fails leaves nothing the next would trust."""
+    root = tmp_path_factory.getbasetemp()
+    if os.environ.get("PYTEST_XDIST_WORKER"):
+        root = root.parent  # pytest-N/, above every worker's popen-gwK/
+    folder, done = root / f"shared-{name}", root / f"shared-{name}.done"
+    with open(root / f"shared-{name}.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)  # released when the file closes
+        if done.exists():
+            yield folder, False
+            return
+        shutil.rmtree(folder, ignore_errors=True)
+        folder.mkdir()
+        yield folder, True
+        done.touch()
 
 
 @pytest.fixture(scope="session")
@@ -57,21 +82,25 @@ def clean(clean_run) -> dict:
 @pytest.fixture(scope="session")
 def stop_20kmh(fast: config.Config, tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A 20 km/h stop recorded in lockstep (host and embedded prototype on a fake clock), every
-    channel as ``cabs-rig run`` records it: one file a session, only read (the API, the MF4
-    export and the Foxglove layout tests)."""
+    channel as ``cabs-rig run`` records it: one file a session (:func:`made_once`), only read
+    (the API, the MF4 export and the Foxglove layout tests)."""
     from lockstep_recording import record_lockstep
 
-    path = tmp_path_factory.mktemp("stop-20kmh") / "stop.mcap"
-    record_lockstep(path, config.apply_sets(fast, ["test.initial_speed_kmh=20"]))
-    return path
+    with made_once(tmp_path_factory, "stop-20kmh") as (folder, make):
+        if make:
+            record_lockstep(folder / "stop.mcap", config.apply_sets(fast, ["test.initial_speed_kmh=20"]))
+    return folder / "stop.mcap"
 
 
 @pytest.fixture(scope="session")
 def firmware_so(tmp_path_factory: pytest.TempPathFactory) -> str:
-    """The rig firmware's host build (firmware/, compiled with cc), once per session."""
+    """The rig firmware's host build (firmware/, compiled with cc), once a session."""
     from cabs_rig.firmware import build, find_source
 
-    return str(build(find_source(ROOT / "firmware"), tmp_path_factory.mktemp("firmware") / "librig_node.so"))
+    with made_once(tmp_path_factory, "firmware") as (folder, make):
+        if make:
+            build(find_source(ROOT / "firmware"), folder / "librig_node.so")
+    return str(folder / "librig_node.so")
 
 
 @pytest.fixture(params=["python", "c"])
@@ -170,16 +199,18 @@ def pytest_runtest_teardown(item: pytest.Item, nextitem: pytest.Item | None) -> 
 
 @pytest.fixture(scope="session")
 def paper_out(studies, tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """``cabs-rig paper --out FOLDER`` once a session (on the session's studies): the folder,
-    read by the tests of its figures and findings and of its option's spelling."""
+    """``cabs-rig paper --out FOLDER`` once a session (:func:`made_once`; on the session's
+    studies): the folder, read by the tests of its figures and findings and of its option's
+    spelling."""
     from cabs_rig.cli import main
     from cabs_rig.sim import findings
 
-    out = tmp_path_factory.mktemp("paper") / "out"
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(findings, "run_studies", lambda base: studies)
-        assert main(["paper", "--out", str(out)]) == 0
-    return out
+    with made_once(tmp_path_factory, "paper") as (folder, make):
+        if make:
+            with pytest.MonkeyPatch.context() as mp:
+                mp.setattr(findings, "run_studies", lambda base: studies)
+                assert main(["paper", "--out", str(folder / "out")]) == 0
+    return folder / "out"
 
 
 def child_pids() -> set[int]:
@@ -278,20 +309,22 @@ sections:
 
 @pytest.fixture(scope="session")
 def bus_campaign(tmp_path_factory):
-    """REPORT_PLAN on the embedded prototype (fast pace, fake clock): one folder a session,
-    read by the report and provenance tests (who tamper with copies of it)."""
+    """REPORT_PLAN on the embedded prototype (fast pace, fake clock): one folder a session
+    (:func:`made_once`), read by the report and provenance tests (who tamper with copies of
+    it); the campaign as ``Campaign.open`` reads it back, on every worker alike."""
     import io
 
     from cabs_rig.campaign.plan import load_plan
-    from cabs_rig.campaign.runner import run_campaign
+    from cabs_rig.campaign.runner import Campaign, run_campaign
     from cabs_rig.hil.scheduler import FakeClock
     from nodes import bus_args
 
-    tmp = tmp_path_factory.mktemp("bus-campaign")
-    (tmp / "plan.yaml").write_text(REPORT_PLAN)
-    camp, _ = run_campaign(load_plan(tmp / "plan.yaml"), tmp / "c", mode="embedded", bus_args=bus_args(),
-                           clock=FakeClock(), pace="fast", out=io.StringIO())
-    return camp
+    with made_once(tmp_path_factory, "bus-campaign") as (tmp, make):
+        if make:
+            (tmp / "plan.yaml").write_text(REPORT_PLAN)
+            run_campaign(load_plan(tmp / "plan.yaml"), tmp / "c", mode="embedded", bus_args=bus_args(),
+                         clock=FakeClock(), pace="fast", out=io.StringIO())
+    return Campaign.open(tmp / "c")
 
 
 @pytest.fixture(autouse=True)
@@ -311,16 +344,18 @@ def preflight_says_yes(request: pytest.FixtureRequest, monkeypatch: pytest.Monke
 @pytest.fixture(scope="session")
 def r78_offline(tmp_path_factory):
     """The shipped r78_abs plan offline (``cabs-rig campaign r78_abs --offline --json``), run
-    once a session: its folder, exit code, stdout and stderr. Read by the threshold test and
-    the shipped plan's PDF test (issue 21)."""
-    import contextlib
+    once a session (:func:`made_once`): its folder, exit code, stdout and stderr. Read by the
+    threshold test and the shipped plan's PDF test (issue 21)."""
     import io
     from types import SimpleNamespace
 
     from cabs_rig.cli import main
 
-    folder = tmp_path_factory.mktemp("r78-offline") / "c"
-    out, err = io.StringIO(), io.StringIO()
-    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-        code = main(["campaign", "r78_abs", "--offline", "-o", str(folder), "--json"])
-    return SimpleNamespace(folder=folder, code=code, out=out.getvalue(), err=err.getvalue())
+    with made_once(tmp_path_factory, "r78-offline") as (tmp, make):
+        if make:
+            out, err = io.StringIO(), io.StringIO()
+            with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+                code = main(["campaign", "r78_abs", "--offline", "-o", str(tmp / "c"), "--json"])
+            (tmp / "result.json").write_text(json.dumps({"code": code, "out": out.getvalue(), "err": err.getvalue()}))
+    said = json.loads((tmp / "result.json").read_text())
+    return SimpleNamespace(folder=tmp / "c", **said)
