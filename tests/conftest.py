@@ -7,6 +7,7 @@ import fcntl
 import json
 import os
 import shutil
+import signal
 import threading
 import time
 from collections.abc import Iterator
@@ -26,6 +27,13 @@ from cabs_rig import config  # noqa: E402
 # This machine is shared and noisy: no per-example deadline (timing lives in tools/).
 settings.register_profile("cabs-rig", deadline=None)
 settings.load_profile("cabs-rig")
+
+# A suite started in the background of a script (``pytest ... &``, nohup) has SIGINT ignored,
+# and every child inherits that across exec: the tests that stop a ``campaign --dashboard-hold``
+# or a ``view`` with SIGINT then waited out their 30 and 60 s timeouts and failed. Python's
+# own handler here, as in a foreground start, gives the children the default again.
+if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 ROOT = Path(__file__).resolve().parent.parent
 DATA = Path(__file__).resolve().parent / "data"

@@ -80,7 +80,7 @@ def test_every_command_works_read_only(tmp_path):
         "recover": f"{py} -m cabs_rig.cli recover {OLD} -o {out}/copy.mcap",
         "paper": f"{warm}{py} -m cabs_rig.cli paper --out {out}/paper",
         "dispatchers": f"{py} {tmp_path}/dispatchers.py",
-        "runs": f"{py} -m cabs_rig.cli runs {out}",  # last: see below
+        "runs": f"{py} -m cabs_rig.cli runs {out}",  # last: every file it lists is whole
     }
     lines = ["set -u", "mount --make-rprivate /",
              f"mount --bind {PKG} {PKG} && mount -o remount,bind,ro {PKG}",
@@ -88,14 +88,10 @@ def test_every_command_works_read_only(tmp_path):
              f"touch {PKG}/probe 2>/dev/null && echo 'package folder writable' && exit 99",
              f"touch {cache}/probe 2>/dev/null && echo 'cache folder writable' && exit 99",
              f"cd {out}"]
-    for name, cmd in commands.items():
-        line = f"{cmd} >{out}/{name}.out 2>{out}/{name}.err; echo {name} $? >> {out}/codes"
-        # the paced run first and alone (it holds a wall-clock loop); then the others side by
-        # side, each compiling or reading on its own (a line each to the codes file: O_APPEND);
-        # runs last, once every file it lists is whole
-        if name == "runs":
-            lines.append("wait")
-        lines.append(line if name in ("run", "runs") else f"( {line} ) &")
+    # one after the other: side by side, eleven processes on this 2-core machine starved the
+    # other worker's wall-clock tests (a dashboard's 30 s start timed out); runs last
+    lines += [f"{cmd} >{out}/{name}.out 2>{out}/{name}.err; echo {name} $? >> {out}/codes"
+              for name, cmd in commands.items()]
     env = {k: v for k, v in os.environ.items() if not k.startswith("NUMBA_")}
     env.update(HOME=str(tmp_path / "home"), XDG_CACHE_HOME=str(cache), PYTHONDONTWRITEBYTECODE="1")
     r = subprocess.run(["unshare", "-m", "sh", "-c", "\n".join(lines)], env=env, capture_output=True, text=True,
