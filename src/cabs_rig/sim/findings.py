@@ -170,7 +170,7 @@ def run_studies(base: Config) -> Studies:
     from a ``--set`` list each: read as YAML, copied whole and checked whole, that cost as much
     as the stop itself (3 ms a config here), and ``robustness`` runs the studies 40 times."""
     plan = study_rows()
-    groups: dict[str, dict[Any, StopResult]] = {"p1": {}, "k": {}, "p2": {}, "rd2": {}, "systems": {}}
+    groups: dict[str, dict[Any, StopResult]] = {group: {} for group, _, _ in plan}
     for (group, value, _), cfg in zip(plan, variants(base, [row for _, _, row in plan], source="--set"), strict=True):
         groups[group][value] = simulate(cfg)
     return Studies(**groups)
