@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import fcntl
+import gc
 import json
 import os
 import shutil
@@ -34,6 +35,13 @@ settings.load_profile("cabs-rig")
 # own handler here, as in a foreground start, gives the children the default again.
 if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
     signal.signal(signal.SIGINT, signal.default_int_handler)
+
+# The collector's full passes: a worker holds about 420k long-lived objects (the imports), and
+# the recordings and tables the tests read make enough survivors that Python's default
+# thresholds ran a full pass 33-46 times a worker, about 0.3 s each (22 s of the suite's CPU,
+# measured with gc.callbacks). A full pass at most every 100 middle ones instead: cycles are
+# freed later, never not at all (a test that needs them gone calls gc.collect itself).
+gc.set_threshold(700, 10, 100)
 
 ROOT = Path(__file__).resolve().parent.parent
 DATA = Path(__file__).resolve().parent / "data"
