@@ -295,3 +295,35 @@ def test_the_host_reads_riginfo_simulated_as_the_data_source(clean, fast, monkey
     monkeypatch.setattr(Prototype, "simulated", False)  # a test node that says it is hardware
     r = hil(fast)
     assert r.exit_code == 0 and r.summary["data_source"] == "rig" and r.summary["rig_info"]["simulated"] is False
+
+
+_PLAIN = (int, float, str, bool, type(None), bytes)
+
+
+def _numpy_in(value, where):
+    """The paths of the values in ``value`` that are not plain Python (a numpy scalar is a
+    ``float`` subclass: only the exact types pass)."""
+    if isinstance(value, dict):
+        return [p for k, v in value.items() for p in _numpy_in(v, f"{where}.{k}")]
+    if isinstance(value, (list, tuple)):
+        return [p for i, v in enumerate(value) for p in _numpy_in(v, f"{where}[{i}]")]
+    return [] if type(value) in _PLAIN else [f"{where}: {type(value).__name__}"]
+
+
+@pytest.mark.parametrize("lever", ["profile", "decel-target"])
+def test_the_recorder_is_handed_plain_python_values(clean_run, fast, lever):
+    # what the loop hands the recorder is pickled for the writer: one numpy scalar in a batch
+    # made every writer import numpy to read it (0.1-0.2 s of each recording's start)
+    from nodes import Tap, lockstep
+
+    if lever == "profile":
+        tap = clean_run.recorder
+    else:
+        cfg = config.apply_sets(fast, ["test.initial_speed_kmh=20", "test.target_decel_m_s2=3"])
+        res, _ = lockstep(cfg, recorder=Tap())
+        assert res.exit_code == 0, res.summary["exit_text"]
+        tap = res.recorder
+    assert len(tap.records) > 1000
+    bad = [p for ch, msg in tap.records for p in _numpy_in(msg, ch)]
+    assert not bad, sorted(set(bad))[:10]
+    assert all(type(f[4]) is bytes for f in tap.frames)

@@ -610,6 +610,10 @@ class HostModel:
                                        lp["decel_ki_per_s"], lp["max_lever_force_n"], lp["max_lever_rate_n_s"])
         else:
             asked = profile_value(t_run, *plan.lever)
+        # a Python float, not the numpy scalar the plain model functions give (the same
+        # double): it goes into every /host/state record, and one numpy scalar in a pickled
+        # batch made the writer import numpy to read it (0.1-0.2 s of each recording's start)
+        asked = float(asked)
         target = min(max(asked, 0.0), lp["max_lever_force_n"])
         step = lp["max_lever_rate_n_s"] * plan.dt_s
         prev = cmd.lever_cmd_n
