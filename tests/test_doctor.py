@@ -4,6 +4,9 @@ on canned ``ip -json -details -statistics link show`` output."""
 from __future__ import annotations
 
 import json
+import os
+import subprocess
+import sys
 import threading
 import time
 
@@ -326,3 +329,29 @@ def test_real_interfaces_get_real_bring_up_advice(base):
     assert p["verdict"] == "no" and "cannot open CAN interface 'pcan'" in p["reason"]
     assert any("PCAN-Basic" in x and "cabs-rig[rig]" in x for x in p["remedy"])
     assert any("-i socketcan" in x for x in p["remedy"]) and "pcan" in p["needs"]
+
+
+
+@pytest.mark.skipif(os.geteuid() != 0, reason="needs root: root may lock any amount, another user its limit")
+@pytest.mark.parametrize("user", ["root", "nobody"])
+def test_the_mlockall_probe_answers_as_mlockall_itself(user):
+    # the probe locks on fault (nothing read in: 3.4 s -> 0.1 s in a large process); the
+    # kernel's answer must be the one run --realtime's MCL_CURRENT gets: granted to root
+    # (CAP_IPC_LOCK), refused to an unprivileged user past its 64 KiB limit
+    drop = "os.setgid(65534); os.setuid(65534)" if user == "nobody" else ""
+    code = f"""
+import ctypes, json, os, resource
+from cabs_rig.hil.doctor import _try_mlockall
+libc = ctypes.CDLL(None, use_errno=True)
+resource.setrlimit(resource.RLIMIT_MEMLOCK, (65536, 65536))
+{drop}
+probe = _try_mlockall()
+r = libc.mlockall(1); e = ctypes.get_errno(); libc.munlockall()
+print(json.dumps([probe, [r == 0, os.strerror(e) if r else ""]]))
+"""
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
+    probe, plain = json.loads(r.stdout)
+    if user == "root" and not plain[0]:
+        pytest.skip(f"root here has no CAP_IPC_LOCK ({plain[1]})")
+    assert probe == plain and probe[0] is (user == "root"), (probe, plain)

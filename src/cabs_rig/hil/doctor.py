@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
+import errno
 import gc
 import json
 import logging
@@ -146,11 +147,24 @@ def _try_fifo() -> tuple[bool, str]:
         return False, getattr(err, "strerror", None) or str(err)
 
 
+MCL_CURRENT, MCL_ONFAULT = 1, 4
+
+
 def _try_mlockall() -> tuple[bool, str]:
+    """Whether this process may lock its memory (``mlockall``), tried and undone.
+
+    With ``MCL_ONFAULT`` (Linux 4.4 on): the kernel checks the same permission and the same
+    limit (``RLIMIT_MEMLOCK`` against the whole mapping, unless ``CAP_IPC_LOCK``) as for
+    ``MCL_CURRENT`` alone, without first reading every mapped page in. That read-in is what
+    ``run --realtime`` wants; for the question it cost 3.4 s in a large process (a test
+    session beside a Dask client), 0.3 s here for 1 GB. A kernel without it (EINVAL):
+    ``MCL_CURRENT`` alone."""
     try:
         libc = ctypes.CDLL(None, use_errno=True)
-        if libc.mlockall(1) != 0:  # MCL_CURRENT
-            return False, os.strerror(ctypes.get_errno())
+        if libc.mlockall(MCL_CURRENT | MCL_ONFAULT) != 0:
+            err = ctypes.get_errno()
+            if err != errno.EINVAL or libc.mlockall(MCL_CURRENT) != 0:
+                return False, os.strerror(ctypes.get_errno())
         libc.munlockall()
         return True, ""
     except (OSError, AttributeError) as err:
