@@ -43,6 +43,15 @@ if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
 # freed later, never not at all (a test that needs them gone calls gc.collect itself).
 gc.set_threshold(700, 10, 100)
 
+
+def pytest_collection_finish(session: pytest.Session) -> None:
+    """What collection made (every test module, and what they import: most of a worker's
+    heap) is frozen out of the collector's reach: a full pass, automatic or the product's own
+    before a wall-clock run, a replay or doctor's sample (0.6 s each in a worker), then walks
+    only what the tests made since."""
+    gc.collect()
+    gc.freeze()
+
 ROOT = Path(__file__).resolve().parent.parent
 DATA = Path(__file__).resolve().parent / "data"
 

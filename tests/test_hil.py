@@ -327,3 +327,30 @@ def test_the_recorder_is_handed_plain_python_values(clean_run, fast, lever):
     bad = [p for ch, msg in tap.records for p in _numpy_in(msg, ch)]
     assert not bad, sorted(set(bad))[:10]
     assert all(type(f[4]) is bytes for f in tap.frames)
+
+
+def test_the_loop_runs_with_the_collector_off_and_keeps_a_callers_freeze(fast):
+    import gc
+
+    cfg = config.apply_sets(fast, ["test.initial_speed_kmh=20"])
+    seen = []
+
+    def watch(host):
+        seen.append((gc.isenabled(), gc.get_freeze_count() if len(seen) < 3 else 1))  # (it walks the list)
+
+    # a caller's freeze (this session's: tests/conftest.py) is left as it was
+    gc.collect()
+    gc.freeze()
+    assert gc.get_freeze_count() > 0
+    assert hil(cfg, on_host=lambda h: None).exit_code == 0
+    assert gc.get_freeze_count() > 0 and gc.isenabled()  # (less the frozen objects freed meanwhile)
+    # nothing frozen before: the loop freezes what exists, and thaws it after
+    gc.unfreeze()
+    try:
+        r = run_hil(cfg, bus_args=bus_args(), clock=FakeClock(), install_signals=False, on_host_cycle=watch)
+        assert r.exit_code == 0
+        assert gc.get_freeze_count() == 0 and gc.isenabled()
+        assert seen and all(not on and frozen > 0 for on, frozen in seen), seen[:3]
+    finally:
+        gc.collect()
+        gc.freeze()

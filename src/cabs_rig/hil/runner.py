@@ -328,15 +328,21 @@ class SessionLoop:
         # rest); without deadlines (a simulated clock, or --pace fast) a pause costs nothing,
         # and a full collection of a big process (a test session: about 0.25 s) would be most
         # of a short stop's CPU.
+        # A caller that froze objects itself (a test session freezes its imports) keeps its
+        # freeze: unfreeze() would thaw everything, not only what this froze; the collector
+        # is off for the loop all the same.
         if not clock.simulated and self.pace is not Pace.FAST:
             gc.collect()
-        gc.freeze()
+        freezing = gc.get_freeze_count() == 0
+        if freezing:
+            gc.freeze()
         gc.disable()
         try:
             self.sched.run()
         finally:
             gc.enable()
-            gc.unfreeze()
+            if freezing:
+                gc.unfreeze()
             self.line.close()
         wall, cpu = time.monotonic() - wall0, time.process_time() - cpu0
         if clock.simulated:
