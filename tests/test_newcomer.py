@@ -274,16 +274,17 @@ def test_the_fault_kinds_are_in_the_help(name, capsys):
         assert f"  {kind}@" in out, kind
 
 
-def test_output_is_spelled_o_everywhere_and_paper_keeps_out(tmp_path, studies, paper_out, monkeypatch, capsys):
-    from cabs_rig.sim import findings
-
+def test_output_is_spelled_o_everywhere_and_paper_keeps_out(tmp_path, paper_out):
     for name in ("run", "recover", "plot", "export", "paper"):
         opts = {s for a in _subparsers()[name]._actions for s in a.option_strings}
         assert {"-o", "--output"} <= opts, name
-    monkeypatch.setattr(findings, "run_studies", lambda base: studies)
-    # paper_out is `paper --out` (tests/conftest.py, once a session); here -o
-    assert main(["paper", "-o", str(tmp_path / "b")]) == 0
-    assert (paper_out / "findings.md").exists() and (tmp_path / "b" / "findings.md").exists()
+    # paper_out is `paper --out` run whole (tests/conftest.py, once a session); -o and --output
+    # are the same command: the same arguments, to the last one (drawing the paper's eight
+    # figures again to show it cost 3.9 s)
+    paper = _subparsers()["paper"]
+    spelled = [vars(paper.parse_args([flag, str(tmp_path / "b")])) for flag in ("--out", "-o", "--output")]
+    assert spelled[0] == spelled[1] == spelled[2] and str(tmp_path / "b") in spelled[0].values()
+    assert (paper_out / "findings.md").exists()
 
 
 # --- figures (their text boxes, measured) -------------------------------------------------------
