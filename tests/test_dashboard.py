@@ -15,6 +15,7 @@ import socket
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import aiohttp
@@ -276,7 +277,9 @@ def send_feed(d: Dashboard, msg: dict) -> None:
     s.close()
 
 
-async def collect(url: str, seconds: float, first_only: bool = False) -> list[dict]:
+async def collect(url: str, seconds: float, first_only: bool = False,
+                  until: Callable[[list[dict]], bool] | None = None) -> list[dict]:
+    """The page's messages for ``seconds`` (the first only; or until ``until(messages)``)."""
     out = []
     async with aiohttp.ClientSession() as s, s.ws_connect(url) as ws:
         end = time.monotonic() + seconds
@@ -288,7 +291,7 @@ async def collect(url: str, seconds: float, first_only: bool = False) -> list[di
             if m.type != aiohttp.WSMsgType.TEXT:
                 break
             out.append(json.loads(m.data))
-            if first_only:
+            if first_only or (until is not None and until(out)):
                 break
             await ws.send_str("arm")  # ignored: the page can only watch
     return out
@@ -408,7 +411,9 @@ def test_a_campaign_shows_its_progress_and_verdicts(tmp_path):
         while "still at" not in line:  # the campaign is over, the page still served
             line = proc.stderr.readline()
             assert line, "the campaign ended without holding the page"
-        got = asyncio.run(collect(url.replace("http", "ws") + "ws", 2.0))  # campaign.json is read every 0.5 s
+        # campaign.json is read every 0.5 s: at most 2 s, until the campaign's end is shown
+        got = asyncio.run(collect(url.replace("http", "ws") + "ws", 2.0, until=lambda ms: any(
+            (m.get("campaign") or {}).get("counts", {}).get("done") == 2 for m in ms)))
     finally:
         proc.send_signal(2)
         proc.communicate(timeout=60)
@@ -435,3 +440,22 @@ def test_bad_dashboard_options_are_one_line_errors(argv, words, tmp_path, monkey
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith(words), err
     assert list(tmp_path.iterdir()) == []  # nothing made
+
+
+@pytest.mark.parametrize("held_s", [None, 0.3, 5.0])
+def test_close_lingers_only_what_a_hold_has_not_given(tmp_path, monkeypatch, held_s):
+    # the last update's linger (a campaign: two of its 0.5 s polls) counts from the hold's start:
+    # after a hold (--dashboard-hold, then Ctrl-C) the page has been served all along
+    import cabs_rig.dashboard.process as process
+
+    slept = []
+    with open(os.devnull, "w") as quiet:
+        d = Dashboard("127.0.0.1:0", status=quiet, campaign=tmp_path / "campaign.json").start()
+        try:
+            if held_s is not None:
+                d.held_since = time.monotonic() - held_s
+            monkeypatch.setattr(process.time, "sleep", slept.append)
+        finally:
+            d.close(linger_s=0.3)
+    want = 2 * process.CAMPAIGN_POLL_S - (held_s or 0.0)
+    assert slept and slept[0] == pytest.approx(max(0.0, want), abs=0.05), slept  # (then Popen.wait's own)

@@ -51,9 +51,12 @@ def add_fault_argument(p: argparse.ArgumentParser, help_text: str) -> None:
 
 
 def hold_dashboard(dash: Any) -> None:
-    """Keep ``dash`` serving until Ctrl-C (``--dashboard-hold``)."""
+    """Keep ``dash`` serving until Ctrl-C (``--dashboard-hold``); its close then lingers only
+    for what of the last update's time the hold has not already given."""
     import signal
+    import time
 
+    dash.held_since = time.monotonic()
     print(f"dashboard: still at {dash.url}; Ctrl-C to end", file=sys.stderr, flush=True)
     try:
         while True:

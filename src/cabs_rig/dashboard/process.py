@@ -77,6 +77,8 @@ class Dashboard:
         self.feed_socket: str | None = None
         self.feed: str | None = None
         self.stats: dict[str, Any] | None = None
+        #: when the page began to be held (``--dashboard-hold``): the linger counts from then
+        self.held_since: float | None = None
         self._dir: str | None = None
         self._proc: subprocess.Popen[bytes] | None = None
         self._finalizer: weakref.finalize[Any, Any] | None = None
@@ -115,11 +117,15 @@ class Dashboard:
         return self._proc.pid if self._proc is not None else None
 
     def close(self, linger_s: float = 3 * BROADCAST_INTERVAL_S) -> dict[str, Any] | None:
-        """Let the last update go out (``linger_s``; with a campaign, two of its polls), stop the
-        server, return its counts."""
+        """Let the last update go out (``linger_s``; with a campaign, two of its polls; a page
+        held since :attr:`held_since` has had that long already), stop the server, return its
+        counts."""
         proc = self._proc
         if proc is not None and proc.poll() is None:
-            time.sleep(max(0.0, linger_s, 2 * CAMPAIGN_POLL_S if self.campaign is not None else 0.0))
+            linger = max(0.0, linger_s, 2 * CAMPAIGN_POLL_S if self.campaign is not None else 0.0)
+            if self.held_since is not None:
+                linger -= time.monotonic() - self.held_since
+            time.sleep(max(0.0, linger))
             with contextlib.suppress(ProcessLookupError):
                 proc.send_signal(signal.SIGTERM)
             try:
