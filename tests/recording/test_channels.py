@@ -29,6 +29,24 @@ def test_an_inferred_schema_is_readable_by_foxglove_and_fits_its_message(message
     jsonschema.validate(without_nulls(json.loads(encode_json(message))), schema)
 
 
+awkward = st.floats() | st.sampled_from([np.float64(1.5), np.float32(0.25), np.int64(-3), b"\x00\xfe", {3, 1}])
+any_values = st.recursive(json_scalars | awkward, lambda inner: st.lists(inner, max_size=4) | st.tuples(inner, inner)
+                          | st.dictionaries(st.text(max_size=5), inner, max_size=4), max_leaves=20)
+
+
+@given(any_values)
+def test_the_prebuilt_json_encoder_writes_what_jsonencoder_writes(value: object) -> None:
+    # encode_json calls the C encoder it made once; JSONEncoder.encode (the reference) builds
+    # it anew each call: the same bytes, NaN and infinities as null, numpy values plain
+    from cabs_rig.recording.channels import _ENCODER, json_ready
+
+    try:
+        want = _ENCODER.encode(value).encode()
+    except ValueError:
+        want = _ENCODER.encode(json_ready(value)).encode()
+    assert encode_json(value) == want
+
+
 def test_inference_rules() -> None:
     assert infer_schema(True) == {"type": "boolean"} and infer_schema(1) == {"type": "number"}
     assert infer_schema(None) is None and infer_schema([]) is None and infer_schema([1, "a"]) is None

@@ -16,6 +16,7 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Mapping
+from json.encoder import c_make_encoder, encode_basestring_ascii  # type: ignore[attr-defined]
 from typing import Any
 
 from cabs_rig.can.codec import Decoded, MessageCodec
@@ -40,6 +41,13 @@ def _json_default(obj: object) -> object:
 
 
 _ENCODER = json.JSONEncoder(separators=(",", ":"), allow_nan=False, default=_json_default)
+# The same encoder's C core, made once: ``JSONEncoder.encode`` builds it (and a dict for
+# finding cycles, and a closure) anew on every call, a third of the writer's JSON time
+# (11 messages a cycle). Same arguments as ``_ENCODER`` but no cycle check (a message is a
+# tree; a cycle would end in RecursionError instead of ValueError), so it keeps no state
+# between calls. Without the C module (another Python): ``_ENCODER.encode``.
+_C_ENCODE: Any = None if c_make_encoder is None else c_make_encoder(
+    None, _json_default, encode_basestring_ascii, None, ":", ",", False, False, False)
 
 
 def json_ready(obj: Any) -> Any:
@@ -62,7 +70,9 @@ def encode_json(obj: Any) -> bytes:
     Raises :class:`TypeError` for a value JSON cannot carry.
     """
     try:
-        return _ENCODER.encode(obj).encode()
+        if _C_ENCODE is None:
+            return _ENCODER.encode(obj).encode()
+        return "".join(_C_ENCODE(obj, 0)).encode()
     except ValueError:  # a non-finite float somewhere: rare, so only then walk the tree
         return _ENCODER.encode(json_ready(obj)).encode()
 
