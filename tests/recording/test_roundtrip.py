@@ -213,3 +213,33 @@ def test_our_reader_agrees(recording: Path, dbc_bytes: bytes) -> None:
     assert items[0][2]["np_int"] == 7
     assert rec.start_ns == T0 and rec.end_ns == T0 + 2_000_000 + 100
     assert sum(1 for _ in rec.messages()) == sum(counts.values())
+
+
+def test_the_fast_message_adder_writes_the_file_mcaps_own_writes(tmp_path, dbc_bytes, codec, monkeypatch):
+    # McapSink adds its messages through writer.MessageAdder (mcap's add_message, packed at
+    # once): the same file, byte for byte, as with mcap's own, over several chunks and flushes
+    import random
+
+    from cabs_rig.recording import writer as W
+
+    monkeypatch.setattr(W.time, "time_ns", lambda: T0)  # the attachments' times
+    frames = _frames(codec)
+    files = {}
+    for fast in (True, False):
+        monkeypatch.setattr(W.MessageAdder, "_checked", None if fast else False)
+        sink = W.McapSink(tmp_path / f"{fast}.mcap", metadata=_metadata(), dbc=dbc_bytes, chunk_size=2048,
+                          attachments=[(layout.ATTACHMENT_CONFIG, "application/yaml", CONFIG)])
+        assert isinstance(getattr(sink._add_message, "__self__", None), W.MessageAdder) is fast
+        r = random.Random(4)
+        for k in range(600):
+            t = T0 + k * 1_000_000 - r.randrange(3) * 400_000  # now and then out of order
+            for direction, _, fid, ext, data in frames[: 2 + k % 6]:
+                sink.frame(f"/can/{direction}", t, fid, ext, len(data), data)
+            for topic, msg in list(RECORDS.items())[: 1 + k % len(RECORDS)]:
+                sink.record(topic, t + r.randrange(1000), {**msg, "k": k})
+            if k % 97 == 0:
+                sink.flush(force=True)
+        sink.finish()
+        files[fast] = (tmp_path / f"{fast}.mcap").read_bytes()
+    assert len(files[True]) > 50_000 and files[True] == files[False]
+    assert len(open_recording(tmp_path / "True.mcap").channels()) >= 6

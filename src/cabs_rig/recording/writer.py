@@ -41,17 +41,20 @@ from __future__ import annotations
 import argparse
 import contextlib
 import errno
+import io
 import json
 import os
 import pickle
 import select
 import signal
+import struct
 import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
 from typing import IO, Any
 
+from mcap.records import MessageIndex
 from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, Writer
 
 from cabs_rig import __version__
@@ -65,8 +68,8 @@ from cabs_rig.recording.errors import RecordingError
 from cabs_rig.recording.sinks import Sink, SinkContext, SinkSpec, load_sink
 
 # die_with_parent and leave_the_loop_alone: imported from here before cabs_rig.children held them
-__all__ = ["BatchCounts", "Fanout", "McapSink", "die_with_parent", "leave_the_loop_alone", "main", "process_batch",
-           "run"]
+__all__ = ["BatchCounts", "Fanout", "McapSink", "MessageAdder", "die_with_parent", "leave_the_loop_alone", "main",
+           "process_batch", "run"]
 
 READ_SIZE = 256 * 1024  # bytes a read: small enough that a flush is never late by much
 HEADER_TIMEOUT_S = 30.0
@@ -98,6 +101,88 @@ def _codec_from_dbc(dbc: bytes) -> Codec:
         raise RecordingError(str(err)) from err
 
 
+_MESSAGE_HEAD = struct.Struct("<BQHIQQ")  # opcode, record length, channel, sequence, log and publish time
+_MESSAGE_OPCODE = 0x05
+_MESSAGE_FIELDS = 2 + 4 + 8 + 8
+
+
+class MessageAdder:
+    """mcap's ``Writer.add_message`` for a chunked writer, the same bytes, a third the time.
+
+    mcap builds a ``Message`` record and writes it field by field (six ``struct.pack``, a seek
+    back for the length): most of the writer's time, 11 messages a cycle. This packs the
+    record's head at once and keeps the same books (the file's statistics, the chunk's time
+    span and message index), on mcap's private attributes. So it is used only where it is
+    shown to be the same: :meth:`of` writes the same few messages both ways into scratch
+    writers and compares the files (any other mcap: its own ``add_message``); and
+    ``tests/recording/test_channels.py`` compares whole recordings.
+    """
+
+    _checked: bool | None = None
+
+    def __init__(self, writer: Writer) -> None:
+        self._stats = writer._Writer__statistics  # type: ignore[attr-defined]
+        self._chunk = writer._Writer__chunk_builder  # type: ignore[attr-defined]
+        self._maybe_finalize = writer._Writer__maybe_finalize_chunk  # type: ignore[attr-defined]
+        if self._chunk is None:
+            raise AttributeError("an unchunked writer")
+
+    @classmethod
+    def of(cls, writer: Writer) -> Any:
+        """The fast ``add_message`` of ``writer`` if this mcap is the one it was shown on, else
+        the writer's own."""
+        if cls._checked is None:
+            cls._checked = _same_bytes_both_ways()
+        if cls._checked:
+            with contextlib.suppress(AttributeError):
+                return cls(writer).add_message
+        return writer.add_message
+
+    def add_message(self, channel_id: int, log_time: int, data: bytes, publish_time: int) -> None:
+        st, cb = self._stats, self._chunk
+        if st.message_count == 0 or log_time < st.message_start_time:
+            st.message_start_time = log_time
+        if log_time > st.message_end_time:
+            st.message_end_time = log_time
+        st.channel_message_counts[channel_id] += 1
+        st.message_count += 1
+        if cb.num_messages == 0 or log_time < cb.message_start_time:
+            cb.message_start_time = log_time
+        if log_time > cb.message_end_time:
+            cb.message_end_time = log_time
+        buf = cb.record_writer._buffer
+        index = cb.message_indices.get(channel_id)
+        if index is None:
+            index = cb.message_indices[channel_id] = MessageIndex(channel_id=channel_id, records=[])
+        index.records.append((log_time, buf.tell()))
+        cb.num_messages += 1
+        buf.write(_MESSAGE_HEAD.pack(_MESSAGE_OPCODE, _MESSAGE_FIELDS + len(data), channel_id, 0, log_time,
+                                     publish_time))
+        buf.write(data)
+        self._maybe_finalize()
+
+
+def _same_bytes_both_ways() -> bool:
+    """Whether :class:`MessageAdder` writes what mcap's ``add_message`` writes: a few messages
+    on two channels, out of order, over a chunk's end, into two scratch files compared."""
+    def write(fast: bool) -> bytes:
+        out = io.BytesIO()
+        w = Writer(out, chunk_size=64, compression=CompressionType.NONE)
+        w.start("p", "l")
+        sid = w.register_schema(name="s", encoding="jsonschema", data=b"{}")
+        ids = [w.register_channel(topic=t, message_encoding="json", schema_id=sid) for t in ("/a", "/b")]
+        add = MessageAdder(w).add_message if fast else w.add_message
+        for i, t in enumerate((5, 3, 9, 9, 4, 12, 1)):
+            add(channel_id=ids[i % 2], log_time=t, data=b"x" * (i * 7), publish_time=t + 1)
+        w.finish()
+        return out.getvalue()
+
+    try:
+        return write(True) == write(False)
+    except Exception:  # noqa: BLE001 - another mcap's internals: its own add_message then
+        return False
+
+
 class McapSink(Sink):
     """The MCAP file of one recording: channels registered on first use, chunks flushed.
 
@@ -118,6 +203,7 @@ class McapSink(Sink):
         except OSError as err:
             raise RecordingError(f"cannot write {self.path}: {err.strerror or err}", path=str(self.path)) from err
         self._writer = Writer(self._file, chunk_size=chunk_size, compression=compression)
+        self._add_message = MessageAdder.of(self._writer)
         self._writer.start(layout.PROFILE, f"cabs-rig/{__version__} {LIBRARY_IDENTIFIER}")
         self._writer.add_metadata(layout.METADATA_NAME, dict(metadata))
         now = time.time_ns()
@@ -149,7 +235,7 @@ class McapSink(Sink):
         return channel_id
 
     def _add(self, channel_id: int, timestamp_ns: int, data: bytes) -> None:
-        self._writer.add_message(channel_id=channel_id, log_time=timestamp_ns, data=data, publish_time=timestamp_ns)
+        self._add_message(channel_id=channel_id, log_time=timestamp_ns, data=data, publish_time=timestamp_ns)
         if self.first_ns is None:
             self.first_ns = timestamp_ns
         if self.last_ns is None or timestamp_ns > self.last_ns:
