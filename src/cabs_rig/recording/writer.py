@@ -42,6 +42,7 @@ import argparse
 import contextlib
 import errno
 import io
+import itertools
 import json
 import os
 import pickle
@@ -54,6 +55,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import IO, Any
 
+from mcap.opcode import Opcode
 from mcap.records import MessageIndex
 from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, Writer
 
@@ -123,7 +125,8 @@ class MessageAdder:
     def __init__(self, writer: Writer) -> None:
         self._stats = writer._Writer__statistics  # type: ignore[attr-defined]
         self._chunk = writer._Writer__chunk_builder  # type: ignore[attr-defined]
-        self._maybe_finalize = writer._Writer__maybe_finalize_chunk  # type: ignore[attr-defined]
+        self._finalize = writer._Writer__finalize_chunk  # type: ignore[attr-defined]
+        self._chunk_size: int = writer._Writer__chunk_size  # type: ignore[attr-defined]
         if self._chunk is None:
             raise AttributeError("an unchunked writer")
 
@@ -153,13 +156,26 @@ class MessageAdder:
         buf = cb.record_writer._buffer
         index = cb.message_indices.get(channel_id)
         if index is None:
-            index = cb.message_indices[channel_id] = MessageIndex(channel_id=channel_id, records=[])
+            index = cb.message_indices[channel_id] = _MessageIndex(channel_id=channel_id, records=[])
         index.records.append((log_time, buf.tell()))
         cb.num_messages += 1
         buf.write(_MESSAGE_HEAD.pack(_MESSAGE_OPCODE, _MESSAGE_FIELDS + len(data), channel_id, 0, log_time,
                                      publish_time))
         buf.write(data)
-        self._maybe_finalize()
+        if buf.tell() > self._chunk_size:
+            self._finalize()
+
+
+class _MessageIndex(MessageIndex):
+    """mcap's message index record of a chunk, its entries packed at once (two ``struct.pack``
+    an entry in mcap's, an entry a message)."""
+
+    def write(self, stream: Any) -> None:
+        stream.start_record(Opcode.MESSAGE_INDEX)
+        stream.write2(self.channel_id)
+        stream.write4(len(self.records) * 16)
+        stream.write(struct.pack(f"<{2 * len(self.records)}Q", *itertools.chain.from_iterable(self.records)))
+        stream.finish_record()
 
 
 def _same_bytes_both_ways() -> bool:
@@ -167,7 +183,7 @@ def _same_bytes_both_ways() -> bool:
     on two channels, out of order, over a chunk's end, into two scratch files compared."""
     def write(fast: bool) -> bytes:
         out = io.BytesIO()
-        w = Writer(out, chunk_size=64, compression=CompressionType.NONE)
+        w = Writer(out, chunk_size=200, compression=CompressionType.NONE)  # 3-4 messages a chunk
         w.start("p", "l")
         sid = w.register_schema(name="s", encoding="jsonschema", data=b"{}")
         ids = [w.register_channel(topic=t, message_encoding="json", schema_id=sid) for t in ("/a", "/b")]
