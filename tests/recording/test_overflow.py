@@ -133,3 +133,44 @@ def test_writer_start_failures_are_one_line_errors(tmp_path: Path, dbc_bytes: by
         _recorder(tmp_path / "no_such_dir" / "x.mcap", dbc_bytes).start()
     with pytest.raises(RecordingError, match="cannot parse the recording's DBC"):
         _recorder(tmp_path / "x.mcap", b"this is no DBC \xff").start()
+
+
+def test_the_writer_waits_a_little_only_after_a_read_that_found_the_pipe_nearly_empty(monkeypatch):
+    # a read of a cycle or two: wait COALESCE_S, so that the next read takes several batches
+    # (one wake-up a cycle cost the writer a fifth of its CPU); a read of a backlog: no wait
+    from cabs_rig.children import length_prefixed
+    from cabs_rig.recording import writer as W
+
+    r, w = os.pipe()
+    slept: list[float] = []
+    got: list[int] = []
+
+    class Fan:
+        counts = W.BatchCounts()
+
+        def batch(self, payload: bytes) -> None:
+            got.append(len(payload))
+
+        def timeout(self, now: float) -> float:
+            return 5.0
+
+        def tick(self, now: float) -> None:
+            if not slept:  # a writer that does not wait: the backlog and the end all the same
+                end()
+
+    def end() -> None:
+        os.write(w, length_prefixed(b"x" * 40_000))
+        os.close(w)
+
+    def sleep(s: float) -> None:
+        slept.append(s)
+        if len(slept) == 1:  # the backlog comes while the writer waits, then the end
+            end()
+
+    monkeypatch.setattr(W.time, "sleep", sleep)
+    os.write(w, length_prefixed(b"y" * 100))
+    try:
+        W.run(W._Batches(r), Fan())  # type: ignore[arg-type]
+    finally:
+        os.close(r)
+    assert got == [100, 40_000] and slept == [W.COALESCE_S]

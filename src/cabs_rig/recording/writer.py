@@ -77,6 +77,14 @@ READ_SIZE = 256 * 1024  # bytes a read: small enough that a flush is never late 
 HEADER_TIMEOUT_S = 30.0
 DRAIN_S = 5.0  # SIGTERM: the longest time spent writing what is still in the pipe
 DEFAULT_CHUNK_SIZE = 4 << 20  # chunks end on the flush timer long before this, normally
+#: After a read that found the pipe nearly empty (under COALESCE_BELOW bytes: not behind), wait
+#: this long before the next: a few cycles' batches then come in one read, not one wake-up,
+#: poll and read a batch (the loop's write woke the writer every cycle: a lockstep run's
+#: writer spent a fifth more CPU, and the loop a system call's wake-up a cycle, measured).
+#: Nothing waits on it: the file is flushed on its timer, a lost file is found at a flush,
+#: and 2 ms of batches (2 kB at 1 kHz) is far under the pipe's 64 kB.
+COALESCE_S = 0.002
+COALESCE_BELOW = 32 * 1024
 MAX_ERRORS_SHOWN = 5
 COMPRESSIONS = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
 
@@ -361,6 +369,7 @@ class _Batches:
         self._poll = select.poll()
         self._poll.register(fd, select.POLLIN | select.POLLHUP | select.POLLERR)
         self.eof = False
+        self.last_read = 0  # bytes the last read returned
 
     def read(self, timeout_s: float) -> bool:
         """Read what is there (waiting up to ``timeout_s``); False if nothing came."""
@@ -371,6 +380,7 @@ class _Batches:
             self.eof = True
             return False
         self._buf += data
+        self.last_read = len(data)
         return True
 
     def take(self) -> list[bytes]:
@@ -561,6 +571,8 @@ def run(batches: _Batches, fan: Fanout, rest: Sequence[bytes] = ()) -> None:
         if batches.read(fan.timeout(time.monotonic())):
             for payload in batches.take():
                 fan.batch(payload)
+            if batches.last_read < COALESCE_BELOW:
+                time.sleep(COALESCE_S)  # not behind: let a few cycles gather (see COALESCE_S)
         fan.tick(time.monotonic())
     # SIGTERM: what is already in the pipe is still written (up to DRAIN_S; the loop that
     # sent it has closed its end, or died: the pipe ends soon), then the file is finished
