@@ -40,7 +40,7 @@ if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
 # the recordings and tables the tests read make enough survivors that Python's default
 # thresholds ran a full pass 33-46 times a worker, about 0.3 s each (22 s of the suite's CPU,
 # measured with gc.callbacks). A full pass at most every 100 middle ones instead: cycles are
-# freed later, never not at all (a test that needs them gone calls gc.collect itself).
+# freed later (a test that needs them gone calls gc.collect itself).
 gc.set_threshold(700, 10, 100)
 
 
@@ -48,7 +48,8 @@ def pytest_collection_finish(session: pytest.Session) -> None:
     """What collection made (every test module, and what they import: most of a worker's
     heap) is frozen out of the collector's reach: a full pass, automatic or the product's own
     before a wall-clock run, a replay or doctor's sample (0.6 s each in a worker), then walks
-    only what the tests made since."""
+    only what the tests made since. What is frozen is never collected: the imports, which live
+    as long as the worker."""
     gc.collect()
     gc.freeze()
 

@@ -331,7 +331,6 @@ def test_real_interfaces_get_real_bring_up_advice(base):
     assert any("-i socketcan" in x for x in p["remedy"]) and "pcan" in p["needs"]
 
 
-
 @pytest.mark.skipif(os.geteuid() != 0, reason="needs root: root may lock any amount, another user its limit")
 @pytest.mark.parametrize("user", ["root", "nobody"])
 def test_the_mlockall_probe_answers_as_mlockall_itself(user):

@@ -342,7 +342,7 @@ def test_the_loop_runs_with_the_collector_off_and_keeps_a_callers_freeze(fast):
     gc.collect()
     gc.freeze()
     assert gc.get_freeze_count() > 0
-    assert hil(cfg, on_host=lambda h: None).exit_code == 0
+    assert hil(cfg).exit_code == 0
     assert gc.get_freeze_count() > 0 and gc.isenabled()  # (less the frozen objects freed meanwhile)
     # nothing frozen before: the loop freezes what exists, and thaws it after
     gc.unfreeze()

@@ -112,12 +112,11 @@ def _codec_from_dbc(dbc: bytes) -> Codec:
 
 
 _MESSAGE_HEAD = struct.Struct("<BQHIQQ")  # opcode, record length, channel, sequence, log and publish time
-_MESSAGE_OPCODE = 0x05
 _MESSAGE_FIELDS = 2 + 4 + 8 + 8
 
 
 class MessageAdder:
-    """mcap's ``Writer.add_message`` for a chunked writer, the same bytes, a third the time.
+    """mcap's ``Writer.add_message`` for a chunked writer: the same bytes, less work a message.
 
     mcap builds a ``Message`` record and writes it field by field (six ``struct.pack``, a seek
     back for the length): most of the writer's time, 11 messages a cycle. This packs the
@@ -125,7 +124,7 @@ class MessageAdder:
     span and message index), on mcap's private attributes. So it is used only where it is
     shown to be the same: :meth:`of` writes the same few messages both ways into scratch
     writers and compares the files (any other mcap: its own ``add_message``); and
-    ``tests/recording/test_channels.py`` compares whole recordings.
+    ``tests/recording/test_roundtrip.py`` compares whole recordings.
     """
 
     _checked: bool | None = None
@@ -167,7 +166,7 @@ class MessageAdder:
             index = cb.message_indices[channel_id] = _MessageIndex(channel_id=channel_id, records=[])
         index.records.append((log_time, buf.tell()))
         cb.num_messages += 1
-        buf.write(_MESSAGE_HEAD.pack(_MESSAGE_OPCODE, _MESSAGE_FIELDS + len(data), channel_id, 0, log_time,
+        buf.write(_MESSAGE_HEAD.pack(Opcode.MESSAGE, _MESSAGE_FIELDS + len(data), channel_id, 0, log_time,
                                      publish_time))
         buf.write(data)
         if buf.tell() > self._chunk_size:
